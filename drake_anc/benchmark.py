@@ -38,6 +38,7 @@ from .diagram import build_closed_loop
 from .rbf_basis import RbfBasis
 from .reference_loop import ReferenceLoop, simulate_reference
 from .run import simulate_closed_loop
+from .sampled_controller import SampledAdaptiveNnController
 from .scenario import load_scenario
 from .weight_adaptation import RbfWeightAdaptation
 
@@ -238,8 +239,8 @@ class DrakeControllerUpdate:
         self.c_w = self.weights.CreateDefaultContext()
         self.c_tau = self.torque.CreateDefaultContext()
         k = self.kin
-        self.kin_in = [k.GetInputPort(name) for name in
-                       ("plant_state", "p", "q", "pd", "pd_dot", "pd_ddot", "qd", "wd", "wd_dot")]
+        self.kin_state, self.kin_pose = k.GetInputPort("plant_state"), k.GetInputPort("pose")
+        self.kin_reference = k.GetInputPort("reference")
         self.kin_phi = k.GetInputPort("phi_hat")
         self.out_e2 = k.GetOutputPort("e2")
         self.out_reg = k.GetOutputPort("regression_term")
@@ -261,8 +262,9 @@ class DrakeControllerUpdate:
         self.c_w.SetContinuousState(W_state)
         phi_hat = self.est_phi.Eval(self.c_est)
         ck = self.c_kin
-        for port, value in zip(self.kin_in, (x_plant, p, q, *reference)):
-            port.FixValue(ck, value)
+        self.kin_state.FixValue(ck, x_plant)
+        self.kin_pose.FixValue(ck, np.concatenate([p, q]))
+        self.kin_reference.FixValue(ck, np.concatenate(reference))
         self.kin_phi.FixValue(ck, phi_hat)
         e2 = self.out_e2.Eval(ck)
         self.est_reg.FixValue(self.c_est, self.out_reg.Eval(ck))
@@ -280,6 +282,28 @@ class DrakeControllerUpdate:
         return phi_dot, W_dot, tau
 
 
+class SampledControllerUpdate:
+    """One update of the deployable fixed-rate controller
+    (``SampledAdaptiveNnController`` at 2 kHz): its inputs fixed with
+    ``FixValue``, its adaptive states set, and the periodic discrete update
+    evaluated through Drake; returns the torque it holds."""
+
+    def __init__(self, loop: ReferenceLoop, period=1.0 / 2000.0):
+        self.system = SampledAdaptiveNnController(loop.scenario, loop.network, period)
+        self.context = self.system.CreateDefaultContext()
+        self.state = self.system.GetInputPort("plant_state")
+        self.pose = self.system.GetInputPort("pose")
+        self.reference = self.system.GetInputPort("reference")
+
+    def __call__(self, x_plant, p, q, phi_state, W_state, reference):
+        c = self.context
+        self.system.set_adaptive_state(c, phi_state, W_state)
+        self.state.FixValue(c, x_plant)
+        self.pose.FixValue(c, np.concatenate([p, q]))
+        self.reference.FixValue(c, np.concatenate(reference))
+        return self.system.EvalUniquePeriodicDiscreteUpdate(c).get_vector(0).CopyToVector()
+
+
 def _update_inputs(loop: ReferenceLoop, logs) -> list:
     """(x_plant, p, q, phi_state, W_state, reference) at every logged sample."""
     n, m = loop.n, loop.m
@@ -295,6 +319,7 @@ def _update_inputs(loop: ReferenceLoop, logs) -> list:
 def bench_latency(cfg: BenchmarkConfig, loop: ReferenceLoop, logs, log=print) -> dict:
     inputs = _update_inputs(loop, logs)
     drake_update = DrakeControllerUpdate(loop)
+    sampled_update = SampledControllerUpdate(loop)
     count = len(inputs)
 
     def plain(i):
@@ -303,26 +328,33 @@ def bench_latency(cfg: BenchmarkConfig, loop: ReferenceLoop, logs, log=print) ->
     def drake(i):
         return drake_update(*inputs[i % count])
 
-    # The two paths compute the same thing.
-    worst = 0.0
+    def sampled(i):
+        return sampled_update(*inputs[i % count])
+
+    # The three paths compute the same torque.
+    worst = worst_sampled = 0.0
     for i in range(min(count, 50)):
         _, _, W_dot, _, _, _, tau = plain(i)
         _, W_dot_d, tau_d = drake(i)
         worst = max(worst, float(np.abs(tau - tau_d).max()), float(np.abs(W_dot.ravel() - W_dot_d).max()))
-    runs = {"plain": [], "drake": []}
+        worst_sampled = max(worst_sampled, float(np.abs(tau - sampled(i)).max()))
+    runs = {"plain": [], "drake": [], "sampled": []}
     for r in range(cfg.repeats):
-        for name, fn in (("plain", plain), ("drake", drake)):
+        for name, fn in (("plain", plain), ("drake", drake), ("sampled", sampled)):
             fn(0)  # warm
             runs[name].append(_percentiles(_time_calls(fn, cfg.latency_calls)))
         log(f"  latency run {r + 1}/{cfg.repeats}: plain {runs['plain'][-1]['median_us']:.0f} us, "
-            f"drake systems {runs['drake'][-1]['median_us']:.0f} us (median)")
+            f"drake systems {runs['drake'][-1]['median_us']:.0f} us, sampled controller "
+            f"{runs['sampled'][-1]['median_us']:.0f} us (median)")
     result = {"calls_per_run": cfg.latency_calls, "distinct_inputs": count,
-              "max_abs_difference_drake_vs_plain": worst}
+              "max_abs_difference_drake_vs_plain": worst,
+              "max_abs_tau_difference_sampled_vs_plain": worst_sampled}
     for name in runs:
         result[name] = {key: _median([r[key] for r in runs[name]]) for key in ("median_us", "p99_us")}
         result[name]["runs"] = runs[name]
-    result["ratio_drake_to_plain_median"] = result["drake"]["median_us"] / result["plain"]["median_us"]
-    result["ratio_drake_to_plain_p99"] = result["drake"]["p99_us"] / result["plain"]["p99_us"]
+    for name in ("drake", "sampled"):
+        result[f"ratio_{name}_to_plain_median"] = result[name]["median_us"] / result["plain"]["median_us"]
+        result[f"ratio_{name}_to_plain_p99"] = result[name]["p99_us"] / result["plain"]["p99_us"]
     return result
 
 
@@ -499,6 +531,11 @@ def markdown(results: dict) -> str:
         (f"| controller update latency, median / p99 (us) | {lat['drake']['median_us']:.0f} / {lat['drake']['p99_us']:.0f} "
          f"(LeafSystems, FixValue inputs) | {lat['plain']['median_us']:.0f} / {lat['plain']['p99_us']:.0f} (plain functions) "
          f"| {lat['ratio_drake_to_plain_median']:.2f} / {lat['ratio_drake_to_plain_p99']:.2f} |"),
+        (f"| controller update latency, deployable fixed-rate controller, median / p99 (us) "
+         f"| {lat['sampled']['median_us']:.0f} / {lat['sampled']['p99_us']:.0f} "
+         f"(one discrete update of SampledAdaptiveNnController, FixValue inputs) "
+         f"| {lat['plain']['median_us']:.0f} / {lat['plain']['p99_us']:.0f} (plain functions) "
+         f"| {lat['ratio_sampled_to_plain_median']:.2f} / {lat['ratio_sampled_to_plain_p99']:.2f} |"),
     ]
     for r in nodes["rows"]:
         rows.append(
@@ -518,7 +555,9 @@ def markdown(results: dict) -> str:
         f"Python {m['python']}, Drake {m['drake']}, NumPy {m['numpy']}; {m['platform']}",
         f"- load average (1, 5, 15 min) at start {load['start']}, at end {load['end']}",
         f"- latency: {lat['calls_per_run']} calls per run over {lat['distinct_inputs']} recorded inputs; "
-        f"the two paths agree to {lat['max_abs_difference_drake_vs_plain']:.1e}",
+        f"the systems agree with the plain functions to {lat['max_abs_difference_drake_vs_plain']:.1e} "
+        f"(torque and weight rate), the fixed-rate controller's torque to "
+        f"{lat['max_abs_tau_difference_sampled_vs_plain']:.1e} N m",
         f"- derivative evaluation: {nodes['calls_per_run']} calls per run, each at a new (t, x)",
         f"- benchmark wall time {results['benchmark_wall_s']:.0f} s",
         "",

@@ -90,12 +90,22 @@ class ControllerPlug:
             self.builder.Connect(self.trajectory.GetOutputPort(name), system.GetInputPort(name))
 
     def connect_measurements(self, system):
-        """Everything a controller may read: the trajectory ports, the joint
-        encoders (``plant_state``) and the measured end-effector ``p``, ``q``."""
-        self.connect_trajectory(system)
-        self.builder.Connect(self.state, system.GetInputPort("plant_state"))
-        self.builder.Connect(self.sensor.GetOutputPort("p"), system.GetInputPort("p"))
-        self.builder.Connect(self.sensor.GetOutputPort("q"), system.GetInputPort("q"))
+        """Everything a controller may read: the trajectory, the joint
+        encoders (``plant_state``) and the measured end-effector pose.  A
+        system with a ``reference`` input gets the stacked trajectory there,
+        otherwise its six named ports; one with a ``pose`` input gets
+        ``[p; q]``, otherwise ``p`` and ``q``."""
+        connect = self.builder.Connect
+        if system.HasInputPort("reference"):
+            connect(self.trajectory.GetOutputPort("reference"), system.GetInputPort("reference"))
+        else:
+            self.connect_trajectory(system)
+        connect(self.state, system.GetInputPort("plant_state"))
+        if system.HasInputPort("pose"):
+            connect(self.sensor.GetOutputPort("pose"), system.GetInputPort("pose"))
+        else:
+            connect(self.sensor.GetOutputPort("p"), system.GetInputPort("p"))
+            connect(self.sensor.GetOutputPort("q"), system.GetInputPort("q"))
 
 
 def add_adaptive_nn_controller(plug: ControllerPlug) -> Dict[str, object]:

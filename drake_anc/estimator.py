@@ -3,7 +3,16 @@
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from .kernels import jit
 
+
+@jit
+def clip_to_box(x, lower, upper):
+    """``x`` clipped component-wise to ``[lower, upper]``."""
+    return np.minimum(np.maximum(x, lower), upper)
+
+
+@jit
 def project_to_box(phi_hat, rate, lower, upper):
     """The projection of law (25): a component's rate is set to zero when it
     sits on (or, after an integration step, just past) a bound and points
@@ -67,13 +76,18 @@ class KinematicParameterEstimator(LeafSystem):
         self.DeclareStateOutputPort("phi_hat_state", self._state_index)
 
     def _calc_phi_hat(self, context, output):
-        output.SetFromVector(np.clip(context.get_continuous_state_vector().CopyToVector(),
-                                     self._lower, self._upper))
+        output.SetFromVector(clip_to_box(context.get_continuous_state_vector().CopyToVector(),
+                                         self._lower, self._upper))
+
+    @property
+    def box(self):
+        """``(lower, upper)`` of the projection (27)."""
+        return self._lower, self._upper
 
     def boundary_excursion(self, context) -> float:
         """How far the state lies outside the box (0 inside)."""
         x = context.get_continuous_state_vector().CopyToVector()
-        return float(np.max(np.maximum(self._lower - x, x - self._upper).clip(min=0.0)))
+        return max(0.0, float(np.max(np.maximum(self._lower - x, x - self._upper))))
 
     def rate(self, phi_hat, regression_term, prediction_term=None):
         """Projected law (25), plus the composite term when enabled, as a plain function."""
@@ -89,5 +103,8 @@ class KinematicParameterEstimator(LeafSystem):
             derivatives.get_mutable_vector().SetZero()
             return
         phi_hat = context.get_continuous_state_vector().CopyToVector()
-        prediction = self._prediction.Eval(context) if self._composite else None
-        derivatives.get_mutable_vector().SetFromVector(self.rate(phi_hat, self._term.Eval(context), prediction))
+        raw = self._term.Eval(context)
+        if self._composite:
+            raw = raw - self._composite * self._prediction.Eval(context)
+        derivatives.get_mutable_vector().SetFromVector(
+            project_to_box(phi_hat, self._gain * raw, self._lower, self._upper))

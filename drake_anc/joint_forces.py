@@ -8,7 +8,10 @@ plant's joint damping ``G^2 B``."""
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
+from .kernels import jit
 
+
+@jit
 def section_v_disturbance(t) -> np.ndarray:
     """``tau_ed`` of Section V on joints 1-3 (E12), zero on 4-6."""
     return np.array([5.0 * np.cos(np.pi * t / 2.0),
@@ -16,12 +19,20 @@ def section_v_disturbance(t) -> np.ndarray:
                      2.0 * np.cos(t) + 3.0 * np.sin(np.pi * t / 3.0), 0.0, 0.0, 0.0])
 
 
+@jit
 def coulomb_friction(thd, positive, negative, smoothing_velocity):
     """Asymmetric Coulomb friction with the sign smoothed, ``s = tanh(thd / v)``:
     ``positive * s`` for ``s > 0`` (level ``Tc+``) and ``-negative * s`` for
     ``s <= 0`` (level ``Tc-``, which is negative)."""
-    s = np.tanh(np.asarray(thd) / smoothing_velocity)
+    s = np.tanh(thd / smoothing_velocity)
     return np.where(s > 0.0, positive * s, -negative * s)
+
+
+@jit
+def section_v_joint_force(t, thd, positive, negative, smoothing_velocity, disturbance_scale):
+    """``-(F_c(thd) + disturbance_scale tau_ed(t))`` with the Section V ``tau_ed``."""
+    return -(coulomb_friction(thd, positive, negative, smoothing_velocity)
+             + disturbance_scale * section_v_disturbance(t))
 
 
 class JointFrictionAndDisturbance(LeafSystem):
@@ -43,6 +54,8 @@ class JointFrictionAndDisturbance(LeafSystem):
                                      prerequisites_of_calc={self._state.ticket(), self.time_ticket()})
 
     def force(self, t, thd):
+        if self._disturbance is section_v_disturbance:  # one compiled call
+            return section_v_joint_force(float(t), thd, self._pos, self._neg, self._v, self._dscale)
         f = coulomb_friction(thd, self._pos, self._neg, self._v)
         if self._dscale:
             f = f + self._dscale * self._disturbance(t)

@@ -91,6 +91,13 @@ class DhKinematics:
     def num_parameters(self) -> int:
         return self.uncertain_index.size
 
+    def kernel_constants(self) -> tuple:
+        """``cos alpha, sin alpha``, the nominal length vector ``[a; d]``, the
+        indices of the uncertain lengths in it and the link that carries each:
+        what the compiled ``kernels`` need of this model."""
+        return (self._ca, self._sa, self._w_nominal, self.uncertain_index,
+                self._link_of_uncertain.astype(np.int64))
+
     def nominal_parameters(self) -> np.ndarray:
         return self._w_nominal[self.uncertain_index].copy()
 

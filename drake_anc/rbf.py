@@ -2,6 +2,8 @@
 
 import numpy as np
 
+from . import kernels
+
 # Layout of the network input Z1 (eq. 20): name, size.
 Z1_LAYOUT = (("e1", 6), ("e2", 6), ("pd", 3), ("pd_dot", 3), ("pd_ddot", 3),
              ("q", 4), ("wd", 3), ("wd_dot", 3))
@@ -36,9 +38,13 @@ class RbfNetwork:
     def basis(self, Z) -> np.ndarray:
         """S(Z), shape (l,).  |z - mu|^2 = |z|^2 - 2 mu.z + |mu|^2 as one
         matrix-vector product."""
-        z = np.asarray(Z, dtype=float) * self._inv_scale
-        d2 = z @ z - 2.0 * (self.centers @ z) + self._c2
-        return np.exp(-np.maximum(d2, 0.0) * self._inv_w2)
+        return kernels.rbf_basis(np.ascontiguousarray(Z, dtype=np.float64), *self.kernel_constants)
+
+    @property
+    def kernel_constants(self) -> tuple:
+        """What ``kernels.rbf_basis`` needs after ``Z``: inverse input scales,
+        centres, their squared norms and inverse squared widths."""
+        return self._inv_scale, self.centers, self._c2, self._inv_w2
 
 
 def network_from_config(cfg) -> RbfNetwork:

@@ -9,6 +9,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import EventStatus
 
 from .diagram import ClosedLoop, build_closed_loop
+from .kernels import jit
 from .scenario import Scenario
 
 
@@ -41,10 +42,44 @@ class RunResult:
         return self.simulated_time / self.wall_time if self.wall_time > 0 else float("inf")
 
 
+@jit
+def state_checks(x, velocities, phi, lower, upper, weights, weight_gain, weight_bound):
+    """The monitor's per-step checks on the diagram's continuous state ``x``
+    in one compiled pass.  ``velocities``, ``phi``, ``weights`` are (start,
+    stop) spans of ``x`` (empty when absent).  Returns ``(first non-finite
+    index or -1, index of the fastest joint in the velocity span, its speed,
+    phi_hat excursion past [lower, upper], relative excess of Lw over the
+    bound)``."""
+    bad = -1
+    for i in range(x.size):
+        if not np.isfinite(x[i]):
+            bad = i
+            break
+    fastest, speed = 0, 0.0
+    for i in range(velocities[1] - velocities[0]):
+        s = abs(x[velocities[0] + i])
+        if s > speed:
+            fastest, speed = i, s
+    phi_excursion = 0.0
+    for i in range(phi[1] - phi[0]):
+        v = x[phi[0] + i]
+        phi_excursion = max(phi_excursion, lower[i] - v, v - upper[i])
+    weight_excursion = 0.0
+    if weights[1] > weights[0]:
+        w = x[weights[0]:weights[1]]
+        weight_excursion = max(0.0, (w @ w) / weight_gain / weight_bound - 1.0)
+    return bad, fastest, speed, phi_excursion, weight_excursion
+
+
 class DivergenceMonitor:
     """Simulator monitor: stops the run when a state is NaN/Inf, a joint
     speed exceeds the scenario's ``max_joint_speed`` or the measured position
-    error ``|pd - p|`` exceeds ``max_position_error``."""
+    error ``|pd - p|`` exceeds ``max_position_error``.
+
+    It runs after every integration step, so it reads the diagram's whole
+    continuous state with one copy and slices it (NaN, speed and the
+    projection excursions are checked every step); the position error is
+    checked once per ``log_period``."""
 
     def __init__(self, loop: ClosedLoop):
         self._loop = loop
@@ -54,35 +89,68 @@ class DivergenceMonitor:
         self._p = (sensor, sensor.GetOutputPort("p"))
         self._pd = (trajectory, trajectory.GetOutputPort("pd"))
         diagram = loop.diagram
+        # Where each subsystem's continuous state sits in the diagram's: set the
+        # diagram's state to 0, 1, 2, ... on a probe context and read it back.
+        probe = diagram.CreateDefaultContext()
+        probe.SetContinuousState(np.arange(probe.num_continuous_states(), dtype=float))
+
+        def span(system):
+            index = system.GetMyContextFromRoot(probe).get_continuous_state_vector().CopyToVector()
+            start = int(index[0]) if index.size else 0
+            assert np.array_equal(index, np.arange(start, start + index.size))
+            return slice(start, start + index.size)
+
         labels = {"plant": "plant state", "estimator": "phi_hat", "weight_adaptation": "W_hat"}
-        self._names = [(diagram.GetSubsystemByName(name), label) for name, label in labels.items()
-                       if diagram.HasSubsystemNamed(name)]
-        self._n = loop.plant.num_positions()
+        self._watched = [(span(diagram.GetSubsystemByName(name)), label) for name, label in labels.items()
+                         if diagram.HasSubsystemNamed(name)]
+        plant = span(loop.plant)
+        none = (0, 0)
+        self._velocities = (plant.start + loop.plant.num_positions(), plant.stop)
+        # The projection sets of the adaptive states, for their excursions.
+        self._phi, self._lower, self._upper = none, np.zeros(0), np.zeros(0)
+        self._weights, self._weight_gain, self._weight_bound = none, 1.0, 1.0
+        self.excursions = {}
+        if diagram.HasSubsystemNamed("estimator"):
+            est = diagram.GetSubsystemByName("estimator")
+            part = span(est)
+            self._phi, self._lower, self._upper = (part.start, part.stop), *est.box
+            self.excursions["max_phi_hat_state_excursion_m"] = 0.0
+        if diagram.HasSubsystemNamed("weight_adaptation"):
+            w = diagram.GetSubsystemByName("weight_adaptation")
+            part = span(w)
+            self._weights, (self._weight_gain, self._weight_bound) = (part.start, part.stop), w.bound
+            self.excursions["max_Lw_state_excursion_relative"] = 0.0
         self.divergence: Optional[Divergence] = None
-        # Largest excursion of the adaptive states past their projection sets.
-        self._excursions = [(diagram.GetSubsystemByName(name), key) for name, key in
-                            (("estimator", "max_phi_hat_state_excursion_m"),
-                             ("weight_adaptation", "max_Lw_state_excursion_relative"))
-                            if diagram.HasSubsystemNamed(name)]
-        self.excursions = {key: 0.0 for _, key in self._excursions}
+        # |pd - p| needs the sensor and the trajectory at the new state, a
+        # derivative evaluation's worth of work the integrator does not reuse:
+        # it is checked once per log period instead of after every step.
+        self._position_check_period = loop.scenario.log_period
+        self._next_position_check = -np.inf
 
     def __call__(self, root_context):
-        for system, key in self._excursions:
-            self.excursions[key] = max(self.excursions[key], system.boundary_excursion(
-                system.GetMyContextFromRoot(root_context)))
-        v = None
-        for system, signal in self._names:
-            x = system.GetMyContextFromRoot(root_context).get_continuous_state_vector().CopyToVector()
-            bad = ~np.isfinite(x)
-            if bad.any():
-                i = int(np.argmax(bad))
-                return self._stop(root_context, signal, float(x[i]), f"{signal}[{i}] is {x[i]}")
-            if v is None:  # the plant comes first
-                v = x[self._n:]
-        i = int(np.argmax(np.abs(v)))
-        if abs(v[i]) > self._limit:
-            return self._stop(root_context, "joint speed", float(v[i]),
-                              f"|thd[{i}]| = {abs(v[i]):.4g} rad/s exceeds max_joint_speed = {self._limit}")
+        x = root_context.get_continuous_state_vector().CopyToVector()
+        bad, i, speed, phi_excursion, weight_excursion = state_checks(
+            x, self._velocities, self._phi, self._lower, self._upper, self._weights,
+            self._weight_gain, self._weight_bound)
+        if bad >= 0:
+            for part, signal in self._watched:
+                if part.start <= bad < part.stop:
+                    j = bad - part.start
+                    return self._stop(root_context, signal, float(x[bad]), f"{signal}[{j}] is {x[bad]}")
+            return self._stop(root_context, "state", float(x[bad]), f"continuous state [{bad}] is {x[bad]}")
+        e = self.excursions
+        if "max_phi_hat_state_excursion_m" in e:
+            e["max_phi_hat_state_excursion_m"] = max(e["max_phi_hat_state_excursion_m"], phi_excursion)
+        if "max_Lw_state_excursion_relative" in e:
+            e["max_Lw_state_excursion_relative"] = max(e["max_Lw_state_excursion_relative"], weight_excursion)
+        if speed > self._limit:
+            v = float(x[self._velocities[0] + i])
+            return self._stop(root_context, "joint speed", v,
+                              f"|thd[{i}]| = {speed:.4g} rad/s exceeds max_joint_speed = {self._limit}")
+        t = root_context.get_time()
+        if t < self._next_position_check:
+            return EventStatus.Succeeded()
+        self._next_position_check = t + self._position_check_period
         (sensor, p), (trajectory, pd) = self._p, self._pd
         ep = np.linalg.norm(pd.Eval(trajectory.GetMyContextFromRoot(root_context))
                             - p.Eval(sensor.GetMyContextFromRoot(root_context)))

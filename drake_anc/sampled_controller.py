@@ -28,13 +28,12 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from . import puma560
-from .estimator import project_to_box
-from .kinematic_loop import _E1, _E2, _EQ, _THD_D, _Z1, KinematicLoop
-from .torque_controller import KU, robust_term
+from . import kernels, puma560
+from .estimator import clip_to_box, project_to_box
+from .kinematic_loop import KinematicLoop
+from .torque_controller import KU, adaptive_torque
+from .trajectory import REFERENCE_SIZE
 from .weight_adaptation import weight_rate
-
-_TRAJECTORY = (("pd", 3), ("pd_dot", 3), ("pd_ddot", 3), ("qd", 4), ("wd", 3), ("wd_dot", 3))
 
 
 @dataclass
@@ -102,10 +101,40 @@ def rate_aware_slope(M, K1, bound, epsilon, period, target=1.0):
     return lo, 2.0 * KU * bound ** 2 / lo
 
 
+@kernels.jit
+def sampled_update(x, pose, reference, phi, W, loop_constants, network, torque_constants, estimator_constants,
+                   weight_constants, period):
+    """One sample of the fixed-rate controller (module docstring), compiled:
+    returns the held torque, ``phi_hat[k+1]``, ``W_hat[k+1]`` (l x n) and
+    ``[e1, eq, e2, thd_d]`` at the sample."""
+    out = kernels.kinematic_loop(x, pose, phi, reference, *loop_constants)
+    m, t = phi.size, kernels.TERMS
+    e2 = out[kernels.E2[0]:kernels.E2[1]]
+    S = kernels.rbf_basis(out[kernels.Z1[0]:kernels.Z1[1]], *network)
+    tau = adaptive_torque(S, W, e2, *torque_constants)
+    gain_b, composite, lower, upper = estimator_constants
+    rate = gain_b * (out[t:t + m] - composite * out[t + m:t + 2 * m])
+    phi_next = clip_to_box(project_to_box(phi, rate, lower, upper) * period + phi, lower, upper)
+    network_on, gain_w, Wm = weight_constants
+    if network_on:
+        W_next = W + period * weight_rate(W, S, e2, gain_w, Wm)
+        Lw = np.sum(W_next * W_next) / gain_w
+        if Lw > Wm:
+            W_next *= np.sqrt(Wm / Lw)
+    else:
+        W_next = W.copy()
+    log = np.empty(22)
+    log[:10] = out[kernels.E1[0]:kernels.EQ[1]]  # e1, eq
+    log[10:16] = e2
+    log[16:22] = out[kernels.THD_D[0]:kernels.THD_D[1]]
+    return tau, phi_next, W_next, log
+
+
 class SampledAdaptiveNnController(LeafSystem):
     """Fixed-rate version of the paper's controller (see the module docstring).
 
-    Inputs: ``plant_state``, ``p``, ``q`` and the trajectory ports.
+    Inputs: ``plant_state``, ``pose`` = ``[p; q]`` and ``reference`` (as the
+    ``KinematicLoop``'s).
     Outputs: ``tau`` (held), ``phi_hat``, ``Lw``, and the sampled ``e1``,
     ``eq``, ``e2``, ``thd_d`` (held, for logging)."""
 
@@ -126,12 +155,17 @@ class SampledAdaptiveNnController(LeafSystem):
         self._composite = k.composite_gain
         self._network_on = nw.enabled
         self._gain_w, self._Wm = nw.gain, nw.weight_bound
+        # What the compiled update needs, grouped as its arguments.
+        self._loop_constants = self._loop.kernel_constants
+        self._network_constants = network.kernel_constants
+        self._torque_constants = (self._K1, float(self._bound), self._eps)
+        self._estimator_constants = (self._gain_b, float(self._composite), self._lower, self._upper)
+        self._weight_constants = (bool(self._network_on), float(self._gain_w), float(self._Wm))
         l, n = network.num_nodes, 6
         self._l, self._n = l, n
         self._state = self.DeclareVectorInputPort("plant_state", 2 * n)
-        self._p = self.DeclareVectorInputPort("p", 3)
-        self._q = self.DeclareVectorInputPort("q", 4)
-        self._traj = {name: self.DeclareVectorInputPort(name, size) for name, size in _TRAJECTORY}
+        self._pose = self.DeclareVectorInputPort("pose", 7)
+        self._reference = self.DeclareVectorInputPort("reference", REFERENCE_SIZE)
         self._tau_group = self.DeclareDiscreteState(n)
         self._phi_group = self.DeclareDiscreteState(BasicVector(np.asarray(k.initial_estimate, dtype=float)))
         w0 = np.full(l * n, nw.initial_weight if nw.enabled else 0.0)
@@ -146,6 +180,11 @@ class SampledAdaptiveNnController(LeafSystem):
             self.DeclareVectorOutputPort(name, part.stop - part.start, self._make_log_output(part),
                                          prerequisites_of_calc={self.xd_ticket()})
 
+    def set_adaptive_state(self, context, phi_hat, W_hat):
+        """Sets the discrete states ``phi_hat`` (m) and ``W_hat`` (l*n, row-major)."""
+        context.SetDiscreteState(self._phi_group, np.asarray(phi_hat, dtype=float))
+        context.SetDiscreteState(self._W_group, np.asarray(W_hat, dtype=float).ravel())
+
     def _make_log_output(self, part):
         def calc(context, output):
             output.SetFromVector(context.get_discrete_state(self._log_group).get_value()[part])
@@ -156,27 +195,13 @@ class SampledAdaptiveNnController(LeafSystem):
         output.SetAtIndex(0, W @ W / self._gain_w)
 
     def _update(self, context, discrete_state):
-        t = {name: port.Eval(context) for name, port in self._traj.items()}
-        phi = context.get_discrete_state(self._phi_group).get_value().copy()
-        W = context.get_discrete_state(self._W_group).get_value().reshape(self._l, self._n)
-        out = self._loop.compute(self._state.Eval(context), self._p.Eval(context), self._q.Eval(context), phi,
-                                 t["pd"], t["pd_dot"], t["pd_ddot"], t["qd"], t["wd"], t["wd_dot"])
-        e2 = out[_E2]
-        S = self._net.basis(out[_Z1])
-        tau = S @ W - self._K1 * e2 - robust_term(e2, self._bound, self._eps)
-        reg, pred = out[self._loop.regression_slice], out[self._loop.prediction_slice]
-        rate = self._gain_b * (reg - self._composite * pred)
-        phi_next = np.clip(project_to_box(phi, rate, self._lower, self._upper) * self._h + phi,
-                           self._lower, self._upper)
-        if self._network_on:
-            W_next = W + self._h * weight_rate(W, S, e2, self._gain_w, self._Wm)
-            Lw = np.sum(W_next * W_next) / self._gain_w
-            if Lw > self._Wm:
-                W_next *= np.sqrt(self._Wm / Lw)
-        else:
-            W_next = W
+        tau, phi_next, W_next, log = sampled_update(
+            self._state.Eval(context), self._pose.Eval(context), self._reference.Eval(context),
+            context.get_discrete_state(self._phi_group).CopyToVector(),
+            context.get_discrete_state(self._W_group).CopyToVector().reshape(self._l, self._n),
+            self._loop_constants, self._network_constants, self._torque_constants,
+            self._estimator_constants, self._weight_constants, self._h)
         discrete_state.get_mutable_vector(self._tau_group).SetFromVector(tau)
         discrete_state.get_mutable_vector(self._phi_group).SetFromVector(phi_next)
         discrete_state.get_mutable_vector(self._W_group).SetFromVector(W_next.ravel())
-        discrete_state.get_mutable_vector(self._log_group).SetFromVector(
-            np.concatenate([out[_E1], out[_EQ], e2, out[_THD_D]]))
+        discrete_state.get_mutable_vector(self._log_group).SetFromVector(log)

@@ -3,12 +3,21 @@
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
+from .kernels import jit
+
 KU = 0.2785  # k_u of (23): the constant for which delta |e| - e tanh(e/eps *ku...) <= eps holds
 
 
+@jit
 def robust_term(e2, bound, epsilon):
     """Eq. (23): ``gamma1 = dM1 tanh(2 ku dM1 e2 / eps1)`` per joint."""
     return bound * np.tanh(2.0 * KU * bound * e2 / epsilon)
+
+
+@jit
+def adaptive_torque(S, W, e2, K1, bound, epsilon):
+    """Eq. (18) with (21), (23): ``W^T S - K1 e2 - gamma1`` (``W`` is l x n)."""
+    return S @ W - K1 * e2 - robust_term(e2, bound, epsilon)
 
 
 class AdaptiveNeuralTorqueController(LeafSystem):
@@ -37,12 +46,11 @@ class AdaptiveNeuralTorqueController(LeafSystem):
 
     def torque(self, S, W, e2):
         """Plain-function form of (18)."""
-        return S @ W - self._K1 * e2 - robust_term(e2, self._bound, self._eps)
+        return adaptive_torque(S, W, e2, self._K1, self._bound, self._eps)
 
     def _calc_tau(self, context, output):
-        e2 = self._e2.Eval(context)
-        output.SetFromVector(self._network(context) - self._K1 * e2
-                             - robust_term(e2, self._bound, self._eps))
+        output.SetFromVector(adaptive_torque(self._S.Eval(context), self._W.Eval(context).reshape(self._l, self._n),
+                                             self._e2.Eval(context), self._K1, self._bound, self._eps))
 
     def _calc_nn(self, context, output):
         output.SetFromVector(self._network(context))

@@ -2,10 +2,16 @@
 
 import numpy as np
 from pydrake.common.eigen_geometry import AngleAxis, Quaternion
-from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem, ValueProducer
+from pydrake.systems.framework import LeafSystem
+
+from .kernels import jit
+
+#: The trajectory's signals, in the order of the stacked ``reference`` port.
+REFERENCE_LAYOUT = (("pd", 3), ("pd_dot", 3), ("pd_ddot", 3), ("qd", 4), ("wd", 3), ("wd_dot", 3))
+REFERENCE_SIZE = sum(size for _, size in REFERENCE_LAYOUT)  # 19
 
 
+@jit
 def ramped_sine(t, amplitude, w, c):
     """``A sin(w t) (1 - exp(-c t^3))`` and its first two time derivatives
     (element-wise for array ``A``, ``w``)."""
@@ -66,28 +72,31 @@ class TaskSpaceTrajectory(LeafSystem):
     """Source of the desired end-effector motion in the task frame.
 
     Output ports: ``pd``, ``pd_dot``, ``pd_ddot`` (3 each), ``qd`` (4, wxyz),
-    ``wd``, ``wd_dot`` (3 each, world frame).  All depend on time only."""
+    ``wd``, ``wd_dot`` (3 each, world frame), and ``reference``, the six
+    stacked in that order (19; one port for a controller to read instead of
+    six).  All depend on time only."""
 
     def __init__(self, position_path, orientation_path):
         super().__init__()
         self._position = position_path
         self._orientation = orientation_path
-        # All six signals are evaluated once per time into this cache entry.
-        self._cache = self.DeclareCacheEntry(
-            "reference", ValueProducer(allocate=AbstractValue.Make(tuple()).Clone,
-                                       calc=self._calc_reference),
-            prerequisites_of_calc={self.time_ticket()})
-        deps = {self._cache.ticket()}
-        for index, (name, size) in enumerate((("pd", 3), ("pd_dot", 3), ("pd_ddot", 3),
-                                              ("qd", 4), ("wd", 3), ("wd_dot", 3))):
-            self.DeclareVectorOutputPort(name, size, self._make_calc(index), prerequisites_of_calc=deps)
+        # All six signals are evaluated once per time, into the (cached)
+        # ``reference`` port; the named ports are slices of it.
+        deps = {self.time_ticket()}
+        self._reference = self.DeclareVectorOutputPort("reference", REFERENCE_SIZE, self._calc_reference,
+                                                       prerequisites_of_calc=deps)
+        start = 0
+        for name, size in REFERENCE_LAYOUT:
+            self.DeclareVectorOutputPort(name, size, self._make_calc(slice(start, start + size)),
+                                         prerequisites_of_calc=deps)
+            start += size
 
-    def _calc_reference(self, context, value):
-        value.set_value(self.evaluate(context.get_time()))
+    def _calc_reference(self, context, output):
+        output.SetFromVector(np.concatenate(self.evaluate(context.get_time())))
 
-    def _make_calc(self, index):
+    def _make_calc(self, part):
         def calc(context, output):
-            output.SetFromVector(self._cache.Eval(context)[index])
+            output.SetFromVector(self._reference.Eval(context)[part])
         return calc
 
     def evaluate(self, t):

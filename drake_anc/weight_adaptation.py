@@ -3,7 +3,10 @@
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from .kernels import jit
 
+
+@jit
 def weight_rate(W, S, e2, gain, weight_bound):
     """Law (26), corrected.  With ``Gamma_w = gain I`` and
     ``Lw = Tr(W^T Gamma_w^-1 W)``:
@@ -62,6 +65,11 @@ class RbfWeightAdaptation(LeafSystem):
 
     def _calc_W(self, context, output):
         output.SetFromVector(self._projected(context)[0])
+
+    @property
+    def bound(self):
+        """``(gain, Wm)``: ``Lw = |W|^2 / gain <= Wm`` is the projection set (28)."""
+        return self._gain, self._Wm
 
     def boundary_excursion(self, context) -> float:
         """``max(0, Lw(state) / Wm - 1)``."""

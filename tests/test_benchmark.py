@@ -36,9 +36,10 @@ def test_quick_benchmark_writes_its_table_and_json(tmp_path):
     assert c["baseline"]["step_s"] in results["config"]["steps"]
     assert all("e1_max_difference_relative" in e for e in c["baseline"]["step_search"])
     latency = results["controller_update_latency"]
-    for path in ("plain", "drake"):
+    for path in ("plain", "drake", "sampled"):
         assert 0 < latency[path]["median_us"] <= latency[path]["p99_us"]
     assert latency["max_abs_difference_drake_vs_plain"] < 1e-9  # the same update both ways
+    assert latency["max_abs_tau_difference_sampled_vs_plain"] < 1e-9  # and the fixed-rate controller's
     rows = results["node_count"]["rows"]
     assert [r["l"] for r in rows] == [16, 64, 256, 1024]
     assert next(r for r in rows if r["l"] == 64)["diagram_ratio_to_l64"] == 1.0

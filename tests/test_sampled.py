@@ -27,10 +27,8 @@ def test_one_sample_is_the_continuous_law_held_for_one_period():
     ref = dict(pd=np.array([0.02, -0.25, 0.40]), pd_dot=np.zeros(3), pd_ddot=np.zeros(3),
                qd=np.array([-0.5, 0.5, 0.5, 0.5]), wd=np.zeros(3), wd_dot=np.zeros(3))
     system.GetInputPort("plant_state").FixValue(context, x)
-    system.GetInputPort("p").FixValue(context, p)
-    system.GetInputPort("q").FixValue(context, q)
-    for name, value in ref.items():
-        system.GetInputPort(name).FixValue(context, value)
+    system.GetInputPort("pose").FixValue(context, np.concatenate([p, q]))
+    system.GetInputPort("reference").FixValue(context, np.concatenate(list(ref.values())))
     updated = system.EvalUniquePeriodicDiscreteUpdate(context)
     tau, phi_next, W_next = (updated.get_vector(i).get_value() for i in range(3))
     # The same quantities from the continuous-time pieces:

@@ -50,6 +50,9 @@ def test_trajectory_outputs_match_section_v_and_their_derivatives():
         np.testing.assert_array_equal(system.GetOutputPort("qd").Eval(context), qd)
         np.testing.assert_array_equal(system.GetOutputPort("wd").Eval(context), np.zeros(3))
         np.testing.assert_array_equal(system.GetOutputPort("wd_dot").Eval(context), np.zeros(3))
+        stacked = np.concatenate([system.GetOutputPort(name).Eval(context) for name in
+                                  ("pd", "pd_dot", "pd_ddot", "qd", "wd", "wd_dot")])
+        np.testing.assert_array_equal(system.GetOutputPort("reference").Eval(context), stacked)
 
 
 # ------------------------------------------------------------------ sensor
@@ -73,6 +76,8 @@ def test_sensor_reports_the_plant_end_effector_pose():
         q = sensor.GetOutputPort("q").Eval(sc)
         assert q[0] >= 0
         np.testing.assert_allclose(rotation_from_wxyz(q), kin.frames(theta).R, atol=1e-12)
+        np.testing.assert_array_equal(sensor.GetOutputPort("pose").Eval(sc),
+                                      np.concatenate([sensor.GetOutputPort("p").Eval(sc), q]))
 
 
 # ------------------------------------------------------------------ kinematic loop
@@ -85,15 +90,10 @@ def make_loop(**kw):
 
 def fix_loop_inputs(loop, context, theta, thd, p, q, phi_hat, pd, pd_dot, qd, wd):
     loop.GetInputPort("plant_state").FixValue(context, np.concatenate([theta, thd]))
-    loop.GetInputPort("p").FixValue(context, p)
-    loop.GetInputPort("q").FixValue(context, q)
+    loop.GetInputPort("pose").FixValue(context, np.concatenate([p, q]))
     loop.GetInputPort("phi_hat").FixValue(context, phi_hat)
-    loop.GetInputPort("pd").FixValue(context, pd)
-    loop.GetInputPort("pd_dot").FixValue(context, pd_dot)
-    loop.GetInputPort("pd_ddot").FixValue(context, np.array([0.1, 0.2, 0.3]))
-    loop.GetInputPort("qd").FixValue(context, qd)
-    loop.GetInputPort("wd").FixValue(context, wd)
-    loop.GetInputPort("wd_dot").FixValue(context, np.array([0.4, 0.5, 0.6]))
+    loop.GetInputPort("reference").FixValue(context, np.concatenate(
+        [pd, pd_dot, [0.1, 0.2, 0.3], qd, wd, [0.4, 0.5, 0.6]]))
 
 
 def test_kinematic_loop_implements_eq_15_with_the_estimated_jacobian():
