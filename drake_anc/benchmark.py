@@ -10,8 +10,10 @@ baseline measured in the same process:
   steps are tried from coarse to fine and the first that matches is kept);
 * **controller update latency** (kinematic loop, estimator rate, RBF basis,
   weight rate, torque), through the LeafSystems' own contexts with
-  ``FixValue`` inputs against the same plain functions, median and 99th
-  percentile in microseconds, on inputs recorded along the baseline's run;
+  ``FixValue`` inputs, and as one discrete update of the deployable
+  fixed-rate controller (``SampledAdaptiveNnController``), against the same
+  plain functions, median and 99th percentile in microseconds, on inputs
+  recorded along the baseline's run;
 * **cost against the RBF node count** ``l``: one ``CalcTimeDerivatives`` of
   the whole diagram (and one ``f(t, x)`` of the plain loop) in microseconds,
   and the ratio to ``l = 64``;
@@ -35,6 +37,7 @@ from typing import Callable, Dict, List, Sequence
 import numpy as np
 
 from .diagram import build_closed_loop
+from .profiling import profile_systems
 from .rbf_basis import RbfBasis
 from .reference_loop import ReferenceLoop, simulate_reference
 from .run import simulate_closed_loop
@@ -465,6 +468,19 @@ def bench_sampled(cfg: BenchmarkConfig, continuous_logs, baseline_wall, log=prin
     return {"rows": rows}
 
 
+def bench_profile(cfg: BenchmarkConfig, log=print) -> dict:
+    """Where the time goes (``profiling.profile_systems``): continuous Section
+    V and the 2 kHz sampled controller, one timed run each."""
+    out = {}
+    for key, extra in (("continuous", ""), ("sampled_2kHz", "controller: {sample_rate_hz: 2000}\n")):
+        scenario = load_scenario(data=f"duration: {cfg.sim_seconds!r}\n{extra}")
+        simulate_closed_loop(build_closed_loop(load_scenario(data=f"duration: 0.01\n{extra}")))  # warm
+        out[key] = profile_systems(scenario)
+        log(f"  profile {key}: {out[key]['total']['ms_per_simulated_s']:.0f} ms per simulated s, "
+            f"{out[key]['python']['ms_per_simulated_s']:.0f} in Python callbacks")
+    return out
+
+
 def run_benchmark(cfg: BenchmarkConfig, log=print) -> dict:
     start = time.perf_counter()
     started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
@@ -479,6 +495,8 @@ def run_benchmark(cfg: BenchmarkConfig, log=print) -> dict:
     latency = bench_latency(cfg, loop, logs, log)
     log(f"derivative evaluation against l, {cfg.derivative_calls} calls x {cfg.repeats}")
     nodes = bench_node_count(cfg, logs, log)
+    log("where the time goes, per system")
+    profile = bench_profile(cfg, log)
     return {
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()},
         "machine": machine_info(),
@@ -490,6 +508,7 @@ def run_benchmark(cfg: BenchmarkConfig, log=print) -> dict:
         "sampled_controller": sampled,
         "controller_update_latency": latency,
         "node_count": nodes,
+        "profile": profile,
     }
 
 
@@ -542,6 +561,27 @@ def markdown(results: dict) -> str:
             f"| one derivative evaluation, l = {r['l']} (us; ratio to l = {nodes['reference_l']}) "
             f"| {r['diagram_us']:.0f} ({r['diagram_ratio_to_l64']:.2f}x) "
             f"| {r['plain_us']:.0f} ({r['plain_ratio_to_l64']:.2f}x) | {r['ratio_diagram_to_plain']:.2f} |")
+    prof = results["profile"]
+    cont, samp = prof["continuous"], prof["sampled_2kHz"]
+    names = list(cont["systems"]) + [n for n in samp["systems"] if n not in cont["systems"]]
+
+    def cell(p, name, per_evaluation=True):
+        f = p["systems"].get(name) if name in p["systems"] else p.get(name)
+        if f is None:
+            return "—"
+        text = f"{f['ms_per_simulated_s']:.0f}"
+        return text + (f" ({f['us_per_evaluation']:.1f} us per evaluation)" if per_evaluation else "")
+
+    profile_rows = [
+        "| system (exclusive wall time of its Python callbacks) | continuous, ms per simulated s | "
+        "2 kHz sampled, ms per simulated s |",
+        "|---|---|---|",
+        *[f"| {name} | {cell(cont, name)} | {cell(samp, name, False)} |" for name in names],
+        f"| all Python callbacks | {cell(cont, 'python')} | {cell(samp, 'python', False)} |",
+        f"| the rest: integrator, plant dynamics, framework | {cell(cont, 'other')} | {cell(samp, 'other', False)} |",
+        f"| total (one profiled run; timing adds ~1 us per callback) | {cell(cont, 'total')} "
+        f"| {cell(samp, 'total', False)} |",
+    ]
     load = results["load_average_1_5_15min"]
     lines = [
         "# Benchmark",
@@ -550,6 +590,10 @@ def markdown(results: dict) -> str:
         + (" (QUICK: tiny sizes, figures meaningless)" if results["config"]["quick"] else "") + ".",
         "",
         *rows,
+        "",
+        "Where the time goes (`drake_anc/profiling.py`):",
+        "",
+        *profile_rows,
         "",
         f"- machine: {m['nproc']} CPUs usable ({m['cpu_count']} online), {m['cpu_model']}; "
         f"Python {m['python']}, Drake {m['drake']}, NumPy {m['numpy']}; {m['platform']}",

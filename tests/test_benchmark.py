@@ -47,3 +47,10 @@ def test_quick_benchmark_writes_its_table_and_json(tmp_path):
     assert [r["case"] for r in rows] == [label for label, _ in SAMPLED_CASES]
     for r in rows:
         assert r["wall_s_per_sim_s"] > 0 and r["position_error_rms_m"] > 0
+    assert "Where the time goes" in table
+    for mode in ("continuous", "sampled_2kHz"):
+        profile = results["profile"][mode]
+        assert profile["python"]["ms_per_simulated_s"] <= profile["total"]["ms_per_simulated_s"]
+    assert {"KinematicLoop", "KinematicParameterEstimator", "RbfWeightAdaptation",
+            "AdaptiveNeuralTorqueController", "TaskSpaceTrajectory"} <= set(results["profile"]["continuous"]["systems"])
+    assert "SampledAdaptiveNnController" in results["profile"]["sampled_2kHz"]["systems"]

@@ -1,0 +1,123 @@
+"""Where a simulation's time goes, per system: exclusive wall time of each
+Python LeafSystem's callbacks per derivative evaluation.
+
+The Python systems of the diagram (``drake_anc``'s LeafSystem classes and the
+divergence monitor) are instrumented at class level while ``profile_systems``
+runs, and restored afterwards: every output calculation (``_calc*`` and the
+port callbacks made by ``_make_*``), ``DoCalcTimeDerivatives`` and discrete
+update (``_update``) is timed, and the time of the Python callbacks it
+triggers through ``Eval`` is subtracted, so each system's figure includes its
+own ``Eval`` round trips into C++ (the plant's kinematics for the sensor, for
+example) but not its upstream Python systems.  What remains of the run's wall
+time is the integrator, the plant's dynamics and the framework between the
+callbacks.  Timing adds about 1 us per callback.
+"""
+
+from __future__ import annotations
+
+import collections
+import importlib
+import inspect
+import time
+from contextlib import contextmanager
+from typing import Dict
+
+from pydrake.systems.framework import LeafSystem
+
+#: Modules whose Python systems are timed.
+MODULES = ("trajectory", "sensor", "kinematic_loop", "estimator", "rbf_basis", "weight_adaptation",
+           "torque_controller", "joint_forces", "sampled_controller", "run", "baselines.computed_torque",
+           "baselines.joint_pd", "baselines.adaptive_jacobian")
+
+
+class _Timer:
+    def __init__(self):
+        self.exclusive_ns = collections.Counter()
+        self.calls = collections.Counter()
+        self._stack = []
+        self._clock = time.perf_counter_ns
+
+    def wrap(self, name, fn):
+        def timed(*args):
+            stack = self._stack
+            stack.append(0)
+            start = self._clock()
+            try:
+                return fn(*args)
+            finally:
+                elapsed = self._clock() - start
+                children = stack.pop()
+                self.exclusive_ns[name] += elapsed - children
+                self.calls[name] += 1
+                if stack:
+                    stack[-1] += elapsed
+        return timed
+
+    def factory(self, name, make):
+        def instrumented(system, *args):
+            return self.wrap(name, make(system, *args))
+        return instrumented
+
+
+def _classes():
+    for module in MODULES:
+        m = importlib.import_module(f"drake_anc.{module}")
+        for name, cls in inspect.getmembers(m, inspect.isclass):
+            if cls.__module__ == m.__name__ and (issubclass(cls, LeafSystem) or name == "DivergenceMonitor"):
+                yield cls
+
+
+@contextmanager
+def instrumented():
+    """Times the callbacks of systems built inside the ``with`` block; yields
+    the timer."""
+    timer = _Timer()
+    saved = []
+    for cls in _classes():
+        for attr, fn in list(vars(cls).items()):
+            if not callable(fn) or isinstance(fn, (staticmethod, classmethod, type)):
+                continue
+            if attr.startswith("_make"):
+                replacement = timer.factory(cls.__name__, fn)
+            elif attr.startswith("_calc") or attr in ("DoCalcTimeDerivatives", "_update", "__call__"):
+                replacement = timer.wrap(cls.__name__, fn)
+            else:
+                continue
+            saved.append((cls, attr, fn))
+            setattr(cls, attr, replacement)
+    try:
+        yield timer
+    finally:
+        for cls, attr, fn in saved:
+            setattr(cls, attr, fn)
+
+
+def profile_systems(scenario) -> Dict[str, object]:
+    """Simulates ``scenario`` once with every Python system timed.
+
+    Returns ``wall_s``, ``simulated_s``, ``derivative_evaluations``, and
+    ``systems``: ``{class name: {"ms_per_simulated_s", "us_per_evaluation",
+    "calls_per_evaluation"}}`` (largest first), plus the same totals for all
+    Python callbacks and for the rest of the wall time (``other``)."""
+    from .diagram import build_closed_loop
+    from .run import simulate_closed_loop
+
+    with instrumented() as timer:
+        result = simulate_closed_loop(build_closed_loop(scenario))
+    if result.diverged:
+        raise RuntimeError(f"the profiled run diverged: {result.divergence.message}")
+    evaluations = max(1, result.extras["derivative_evaluations"])
+    sim = result.simulated_time
+
+    def figures(seconds, calls=None):
+        out = {"ms_per_simulated_s": seconds / sim * 1e3, "us_per_evaluation": seconds / evaluations * 1e6}
+        if calls is not None:
+            out["calls_per_evaluation"] = calls / evaluations
+        return out
+
+    systems = {name: figures(ns / 1e9, timer.calls[name])
+               for name, ns in sorted(timer.exclusive_ns.items(), key=lambda kv: -kv[1])}
+    python_s = sum(timer.exclusive_ns.values()) / 1e9
+    return {"wall_s": result.wall_time, "simulated_s": sim, "derivative_evaluations": evaluations,
+            "total": figures(result.wall_time), "python": figures(python_s),
+            "other": figures(result.wall_time - python_s), "systems": systems}
