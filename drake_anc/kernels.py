@@ -15,7 +15,10 @@ quaternion, with the sign made canonical (``w >= 0``); the tests compare both
 with Drake, including half-turns where the sign is delicate (erratum E9).
 
 Numba caches the machine code next to this file (``cache=True``), so only the
-first run after an install or an edit compiles (a few seconds).
+first run after an install compiles (about 30 s for all kernels).  Numba's
+cache notices an edit only to the file of the function it caches, so a
+compiled function calls compiled functions of its own module only (other
+modules' kernels are called from Python, as ``sampled_controller`` does).
 """
 
 import numpy as np
@@ -175,19 +178,33 @@ def kinematic_loop(x, pose, phi_hat, reference,
     rhs = np.empty(6)
     rhs[:3] = pd_dot + Kp * ep
     rhs[3:] = -(Rd.T @ wd) + Kv * ev
-    U, s, Vt = np.linalg.svd(LJ)
-    cond = s[0] / s[-1] if s[-1] > 0.0 else np.inf
-    # E14: below sigma_thr the inverse is damped with mu^2 = (1 - (s_min/s_thr)^2) s_thr^2,
-    # zero at the threshold, so thd_d is continuous in phi_hat.
-    s_thr = s[0] / max_condition_number
-    if s[-1] >= s_thr:
-        s_inv = 1.0 / s
-    else:
-        mu2 = (1.0 - (s[-1] / s_thr) ** 2) * s_thr * s_thr
-        s_inv = s / (s * s + mu2)
-    thd_d = -(Vt.T @ (s_inv * (U.T @ rhs)))
-    if use_null_space:  # (I - A^+ A) lam: the directions A does not see
-        thd_d += null_space - Vt.T @ ((s * s_inv) * (Vt @ null_space))
+    # Fast path: the squared singular values from the 6 x 6 Gram matrix (half the
+    # cost of an SVD); sigma_min^2 from it is accurate to eps * cond^2 relative, so
+    # it is trusted only well inside the limit (cond <= max_condition_number / 4,
+    # where LJ is square and invertible and A^+ = A^-1); everything else, and the
+    # null-space term, goes through the SVD.
+    fast = False
+    if not use_null_space and LJ.shape[0] == LJ.shape[1]:
+        lam = np.linalg.eigvalsh(LJ.T @ LJ)  # ascending
+        limit = 0.25 * max_condition_number
+        if lam[0] > 0.0 and lam[-1] <= limit * limit * lam[0]:
+            fast = True
+            cond = np.sqrt(lam[-1] / lam[0])
+            thd_d = -np.linalg.solve(LJ, rhs)
+    if not fast:
+        U, s, Vt = np.linalg.svd(LJ)
+        cond = s[0] / s[-1] if s[-1] > 0.0 else np.inf
+        # E14: below sigma_thr the inverse is damped with mu^2 = (1 - (s_min/s_thr)^2) s_thr^2,
+        # zero at the threshold, so thd_d is continuous in phi_hat.
+        s_thr = s[0] / max_condition_number
+        if s[-1] >= s_thr:
+            s_inv = 1.0 / s
+        else:
+            mu2 = (1.0 - (s[-1] / s_thr) ** 2) * s_thr * s_thr
+            s_inv = s / (s * s + mu2)
+        thd_d = -(Vt.T @ (s_inv * (U.T @ rhs)))
+        if use_null_space:  # (I - A^+ A) lam: the directions A does not see
+            thd_d += null_space - Vt.T @ ((s * s_inv) * (Vt @ null_space))
     e2 = thd - thd_d
     if measured_q:
         q_in = q.copy() if q @ qd >= 0.0 else -q

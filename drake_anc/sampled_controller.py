@@ -33,7 +33,7 @@ from .estimator import clip_to_box, project_to_box
 from .kinematic_loop import KinematicLoop
 from .torque_controller import KU, adaptive_torque
 from .trajectory import REFERENCE_SIZE
-from .weight_adaptation import weight_rate
+from .weight_adaptation import projected_weight_step
 
 
 @dataclass
@@ -101,12 +101,13 @@ def rate_aware_slope(M, K1, bound, epsilon, period, target=1.0):
     return lo, 2.0 * KU * bound ** 2 / lo
 
 
-@kernels.jit
 def sampled_update(x, pose, reference, phi, W, loop_constants, network, torque_constants, estimator_constants,
                    weight_constants, period):
-    """One sample of the fixed-rate controller (module docstring), compiled:
-    returns the held torque, ``phi_hat[k+1]``, ``W_hat[k+1]`` (l x n) and
-    ``[e1, eq, e2, thd_d]`` at the sample."""
+    """One sample of the fixed-rate controller (module docstring): returns the
+    held torque, ``phi_hat[k+1]``, ``W_hat[k+1]`` (l x n) and ``[e1, eq, e2,
+    thd_d]`` at the sample.  A few compiled calls; deliberately not one
+    compiled function, because numba's cache would not notice edits to the
+    kernels it calls in other modules."""
     out = kernels.kinematic_loop(x, pose, phi, reference, *loop_constants)
     m, t = phi.size, kernels.TERMS
     e2 = out[kernels.E2[0]:kernels.E2[1]]
@@ -116,17 +117,8 @@ def sampled_update(x, pose, reference, phi, W, loop_constants, network, torque_c
     rate = gain_b * (out[t:t + m] - composite * out[t + m:t + 2 * m])
     phi_next = clip_to_box(project_to_box(phi, rate, lower, upper) * period + phi, lower, upper)
     network_on, gain_w, Wm = weight_constants
-    if network_on:
-        W_next = W + period * weight_rate(W, S, e2, gain_w, Wm)
-        Lw = np.sum(W_next * W_next) / gain_w
-        if Lw > Wm:
-            W_next *= np.sqrt(Wm / Lw)
-    else:
-        W_next = W.copy()
-    log = np.empty(22)
-    log[:10] = out[kernels.E1[0]:kernels.EQ[1]]  # e1, eq
-    log[10:16] = e2
-    log[16:22] = out[kernels.THD_D[0]:kernels.THD_D[1]]
+    W_next = projected_weight_step(W, S, e2, gain_w, Wm, period) if network_on else W
+    log = np.concatenate([out[kernels.E1[0]:kernels.EQ[1]], e2, out[kernels.THD_D[0]:kernels.THD_D[1]]])
     return tau, phi_next, W_next, log
 
 

@@ -26,6 +26,17 @@ def weight_rate(W, S, e2, gain, weight_bound):
     return rate
 
 
+@jit
+def projected_weight_step(W, S, e2, gain, weight_bound, period):
+    """One step of (26) held over ``period``, projected onto ``Lw <= Wm``
+    (the fixed-rate controller's update of ``W_hat``)."""
+    W_next = W + period * weight_rate(W, S, e2, gain, weight_bound)
+    Lw = np.sum(W_next * W_next) / gain
+    if Lw > weight_bound:
+        W_next *= np.sqrt(weight_bound / Lw)
+    return W_next
+
+
 class RbfWeightAdaptation(LeafSystem):
     """Continuous state ``W_hat`` (l x n, stored row-major) following (26).
 

@@ -120,22 +120,24 @@ def random_inputs(rng, singular=False):
 def test_kinematic_loop_kernel_matches_the_readable_loop(options):
     """Every entry of the loop's vector (errors, eq. 15 with the E14 damping
     and the null-space term, Z1, the regression and prediction terms) at
-    random states, including the singular phi_hat = 0."""
+    random states, including the singular phi_hat = 0, through both of the
+    kernel's paths (Gram matrix + LU well inside the limit, SVD elsewhere)."""
     args = dict(Kp=[2, 3, 4], Kv=[5, 6, 7], null_space=np.zeros(6))
     args.update(options)
     loop = KinematicLoop(puma560.kinematics(), **args)
-    damped = 0
+    damped = fast = 0
     for i in range(200):
         inputs = random_inputs(RNG, singular=(i % 40 == 0))
         got, expected = loop.compute(*inputs), numpy_loop(loop, *inputs)
         cond = expected[_COND][0]
         damped += cond > loop._max_cond
+        fast += cond <= loop._max_cond / 4  # the kernel's Gram-matrix path (no null space)
         scale = 1.0 + np.abs(expected).max()
         if cond < 1e8:  # the condition number itself is noise at a singular phi_hat
             np.testing.assert_allclose(got[_COND], expected[_COND], rtol=1e-9)
         rest = np.r_[np.arange(0, 53), np.arange(54, got.size)]
         np.testing.assert_allclose(got[rest], expected[rest], atol=1e-10 * scale * max(1.0, min(cond, 1e6)))
-    assert damped > 0  # the damped branch was exercised
+    assert damped > 0 and fast > 0  # the damped branch and the fast path were exercised
 
 
 def test_rbf_kernel_is_eq_6():
