@@ -192,6 +192,11 @@ def _run(args, scenario, folder: Path) -> int:
     bar = None
     if not args.quiet:
         from tqdm import tqdm
+
+        from .kernels import compiled_cache_present
+        if not compiled_cache_present():
+            print("compiling the controller's kernels (only the first run after an install, about 30 s)",
+                  file=sys.stderr, flush=True)
         bar = tqdm(total=scenario.duration, unit="sim s", mininterval=0.2 if sys.stderr.isatty() else 5.0,
                    bar_format=(
             "{l_bar}{bar}| {n:.2f}/{total:.2f} sim s [{elapsed}<{remaining}]"))

@@ -51,6 +51,21 @@ SAMPLED_CASES = (("1 kHz, rate-aware robust term", "sample_rate_hz: 1000, rate_a
                  ("1 kHz, unstable (forced)", "sample_rate_hz: 1000, allow_unstable_sampling: true"))
 
 
+#: Integrators compared on continuous Section V, after the default scenario's,
+#: against a tight reference (``INTEGRATOR_REFERENCE``).
+INTEGRATOR_CASES = (
+    "{integration_scheme: runge_kutta3, accuracy: 1.0e-3, max_step_size: 0.001}",
+    "{integration_scheme: runge_kutta3, accuracy: 1.0e-2, max_step_size: 0.002}",
+    "{integration_scheme: bogacki_shampine3, accuracy: 1.0e-4, max_step_size: 0.001}",
+    "{integration_scheme: runge_kutta5, accuracy: 1.0e-4, max_step_size: 0.002}",
+    "{integration_scheme: runge_kutta2, max_step_size: 0.0005, use_error_control: false}",
+    "{integration_scheme: runge_kutta2, max_step_size: 0.000625, use_error_control: false}",
+    "{integration_scheme: explicit_euler, max_step_size: 0.0005, use_error_control: false}",
+    "{integration_scheme: semi_explicit_euler, max_step_size: 0.0005, use_error_control: false}",
+)
+INTEGRATOR_REFERENCE = "{integration_scheme: runge_kutta5, accuracy: 1.0e-10, max_step_size: 0.0005}"
+
+
 @dataclass
 class BenchmarkConfig:
     sim_seconds: float = 2.0
@@ -468,6 +483,45 @@ def bench_sampled(cfg: BenchmarkConfig, continuous_logs, baseline_wall, log=prin
     return {"rows": rows}
 
 
+def bench_integrators(cfg: BenchmarkConfig, log=print) -> dict:
+    """Derivative evaluations per simulated second and the e1 error against a
+    tight reference for each of ``INTEGRATOR_CASES``: is there a cheaper
+    integrator at the default's accuracy?  (One run each; counts, not times.)"""
+    def run(simulator):
+        scenario = load_scenario(data=f"duration: {cfg.sim_seconds!r}\nsimulator: {simulator}\n")
+        try:
+            return simulate_closed_loop(build_closed_loop(scenario)), None
+        except Exception as e:  # noqa: BLE001 - an integrator that cannot run is a result here
+            return None, " ".join(str(e).split())[:200]
+
+    reference, error = run(INTEGRATOR_REFERENCE)
+    if reference is None or reference.diverged:
+        raise RuntimeError(f"the integrator reference run failed: {error or reference.divergence.message}")
+    ref = reference.logs
+    sim = load_scenario().simulator
+    default = (f"{{integration_scheme: {sim.integration_scheme}, accuracy: {sim.accuracy!r}, "
+               f"max_step_size: {sim.max_step_size!r}, use_error_control: {str(sim.use_error_control).lower()}}}")
+    rows = []
+    for case in [default, *(INTEGRATOR_CASES[:1] if cfg.quick else INTEGRATOR_CASES)]:
+        r, error = run(case)
+        row = {"simulator": case}
+        if r is None or r.diverged:
+            row["failed"] = error or r.divergence.message
+        else:
+            k = min(len(r.logs["t"]), len(ref["t"]))
+            diff = float(np.abs(r.logs["e1"][:k] - ref["e1"][:k]).max())
+            row.update({"derivative_evaluations_per_sim_s": r.extras["derivative_evaluations"] / r.simulated_time,
+                        "e1_max_error": diff,
+                        "e1_max_error_relative": diff / float(np.abs(ref["e1"][:k]).max())})
+        rows.append(row)
+        log(f"  {case}: " + (row.get("failed") or f"{row['derivative_evaluations_per_sim_s']:.0f} evaluations "
+                             f"per simulated s, e1 error {row['e1_max_error_relative']:.1e} of its peak"))
+    return {"reference": INTEGRATOR_REFERENCE,
+            "reference_derivative_evaluations_per_sim_s":
+                reference.extras["derivative_evaluations"] / reference.simulated_time,
+            "rows": rows}
+
+
 def bench_profile(cfg: BenchmarkConfig, log=print) -> dict:
     """Where the time goes (``profiling.profile_systems``): continuous Section
     V and the 2 kHz sampled controller, one timed run each."""
@@ -497,6 +551,8 @@ def run_benchmark(cfg: BenchmarkConfig, log=print) -> dict:
     nodes = bench_node_count(cfg, logs, log)
     log("where the time goes, per system")
     profile = bench_profile(cfg, log)
+    log("integrators on continuous Section V, against a tight reference")
+    integrators = bench_integrators(cfg, log)
     return {
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()},
         "machine": machine_info(),
@@ -509,6 +565,7 @@ def run_benchmark(cfg: BenchmarkConfig, log=print) -> dict:
         "controller_update_latency": latency,
         "node_count": nodes,
         "profile": profile,
+        "integrators": integrators,
     }
 
 
@@ -582,6 +639,17 @@ def markdown(results: dict) -> str:
         f"| total (one profiled run; timing adds ~1 us per callback) | {cell(cont, 'total')} "
         f"| {cell(samp, 'total', False)} |",
     ]
+    integ_rows = results["integrators"]["rows"]
+    default_row = integ_rows[0]
+    integrator_rows = [
+        f"| simulator (continuous Section V, {c['sim_seconds']:g} s) | derivative evaluations per simulated s "
+        f"| max e1 error against `{results['integrators']['reference']}`, relative to its peak |",
+        "|---|---|---|",
+        *[(f"| `{r['simulator']}`{' (the default)' if r is default_row else ''} | "
+           + (f"failed: {r['failed']} | |" if "failed" in r else
+              f"{r['derivative_evaluations_per_sim_s']:.0f} | {r['e1_max_error_relative']:.1e} |"))
+          for r in integ_rows],
+    ]
     load = results["load_average_1_5_15min"]
     lines = [
         "# Benchmark",
@@ -594,6 +662,10 @@ def markdown(results: dict) -> str:
         "Where the time goes (`drake_anc/profiling.py`):",
         "",
         *profile_rows,
+        "",
+        "Is a cheaper integrator as accurate? (counts, not times):",
+        "",
+        *integrator_rows,
         "",
         f"- machine: {m['nproc']} CPUs usable ({m['cpu_count']} online), {m['cpu_model']}; "
         f"Python {m['python']}, Drake {m['drake']}, NumPy {m['numpy']}; {m['platform']}",

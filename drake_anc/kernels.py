@@ -21,6 +21,8 @@ compiled function calls compiled functions of its own module only (other
 modules' kernels are called from Python, as ``sampled_controller`` does).
 """
 
+import os
+
 import numpy as np
 from numba import njit
 
@@ -243,3 +245,12 @@ def rbf_basis(Z, inv_scale, centers, centers_sq, inv_width_sq):
     z = Z * inv_scale
     d2 = z @ z - 2.0 * (centers @ z) + centers_sq
     return np.exp(-np.maximum(d2, 0.0) * inv_width_sq)
+
+
+def compiled_cache_present() -> bool:
+    """Whether numba's cache already holds the kinematic loop (so a run starts
+    without compiling); False when it cannot tell."""
+    try:
+        return os.path.exists(kinematic_loop._cache._cache_file._index_path)
+    except AttributeError:  # numba internals moved
+        return False

@@ -11,6 +11,12 @@ own ``Eval`` round trips into C++ (the plant's kinematics for the sensor, for
 example) but not its upstream Python systems.  What remains of the run's wall
 time is the integrator, the plant's dynamics and the framework between the
 callbacks.  Timing adds about 1 us per callback.
+
+As a script it profiles whichever ``drake_anc`` is importable, so the same
+instrumentation can time an older checkout::
+
+    python drake_anc/profiling.py [--duration 1.0] [--yaml "controller: {...}"]
+    PYTHONPATH=/path/to/older/checkout python drake_anc/profiling.py
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ import importlib
 import inspect
 import time
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Dict
 
 from pydrake.systems.framework import LeafSystem
@@ -61,7 +68,10 @@ class _Timer:
 
 def _classes():
     for module in MODULES:
-        m = importlib.import_module(f"drake_anc.{module}")
+        try:
+            m = importlib.import_module(f"drake_anc.{module}")
+        except ModuleNotFoundError:  # an older checkout without it
+            continue
         for name, cls in inspect.getmembers(m, inspect.isclass):
             if cls.__module__ == m.__name__ and (issubclass(cls, LeafSystem) or name == "DivergenceMonitor"):
                 yield cls
@@ -99,8 +109,8 @@ def profile_systems(scenario) -> Dict[str, object]:
     ``systems``: ``{class name: {"ms_per_simulated_s", "us_per_evaluation",
     "calls_per_evaluation"}}`` (largest first), plus the same totals for all
     Python callbacks and for the rest of the wall time (``other``)."""
-    from .diagram import build_closed_loop
-    from .run import simulate_closed_loop
+    build_closed_loop = importlib.import_module("drake_anc.diagram").build_closed_loop
+    simulate_closed_loop = importlib.import_module("drake_anc.run").simulate_closed_loop
 
     with instrumented() as timer:
         result = simulate_closed_loop(build_closed_loop(scenario))
@@ -121,3 +131,29 @@ def profile_systems(scenario) -> Dict[str, object]:
     return {"wall_s": result.wall_time, "simulated_s": sim, "derivative_evaluations": evaluations,
             "total": figures(result.wall_time), "python": figures(python_s),
             "other": figures(result.wall_time - python_s), "systems": systems}
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(description="exclusive wall time per Python system of one run")
+    parser.add_argument("--duration", type=float, default=1.0, help="simulated seconds (default 1)")
+    parser.add_argument("--yaml", default="", help="scenario overrides, e.g. 'controller: {sample_rate_hz: 2000}'")
+    args = parser.parse_args(argv)
+    import drake_anc
+    load_scenario = importlib.import_module("drake_anc.scenario").load_scenario
+    text = f"duration: {args.duration!r}\n{args.yaml}\n"
+    profile_systems(load_scenario(data="duration: 0.01\n" + args.yaml + "\n"))  # warm: caches, kernels
+    result = profile_systems(load_scenario(data=text))
+    print(f"drake_anc from {Path(drake_anc.__file__).parent}: {result['derivative_evaluations']} derivative "
+          f"evaluations for {result['simulated_s']:g} s")
+    print("| system | us per evaluation | ms per simulated s |")
+    print("|---|---|---|")
+    for name, f in [*result["systems"].items(), ("all Python callbacks", result["python"]),
+                    ("the rest", result["other"]), ("total", result["total"])]:
+        print(f"| {name} | {f['us_per_evaluation']:.1f} | {f['ms_per_simulated_s']:.0f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -54,3 +54,7 @@ def test_quick_benchmark_writes_its_table_and_json(tmp_path):
     assert {"KinematicLoop", "KinematicParameterEstimator", "RbfWeightAdaptation",
             "AdaptiveNeuralTorqueController", "TaskSpaceTrajectory"} <= set(results["profile"]["continuous"]["systems"])
     assert "SampledAdaptiveNnController" in results["profile"]["sampled_2kHz"]["systems"]
+    assert "Is a cheaper integrator as accurate?" in table
+    integrators = results["integrators"]["rows"]
+    assert integrators[0]["simulator"].startswith("{integration_scheme: runge_kutta3, accuracy: 0.0001,")
+    assert all(r["e1_max_error_relative"] >= 0 for r in integrators)
