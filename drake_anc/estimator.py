@@ -103,8 +103,5 @@ class KinematicParameterEstimator(LeafSystem):
             derivatives.get_mutable_vector().SetZero()
             return
         phi_hat = context.get_continuous_state_vector().CopyToVector()
-        raw = self._term.Eval(context)
-        if self._composite:
-            raw = raw - self._composite * self._prediction.Eval(context)
-        derivatives.get_mutable_vector().SetFromVector(
-            project_to_box(phi_hat, self._gain * raw, self._lower, self._upper))
+        prediction = self._prediction.Eval(context) if self._composite else None
+        derivatives.get_mutable_vector().SetFromVector(self.rate(phi_hat, self._term.Eval(context), prediction))

@@ -1,6 +1,6 @@
 # Monte-Carlo over the uncertainties of issue 5: kinematic parameter error,
 # payload at the flange, friction scale, disturbance amplitude, initial pose.
-# 40 runs of 10 s; about 40 x 35 s / 2 workers = 12 minutes on 2 cores.
+# 40 runs of 10 s; about 4 minutes on 2 cores (2 workers).
 name: uncertainty
 overrides: {duration: 10}
 steady_after: 5.0
