@@ -579,7 +579,7 @@ def markdown(results: dict) -> str:
         f"{e['step_s'] * 1e3:g} ms: {e['e1_max_difference_relative']:.1e}" if e["diverged"] is None
         else f"{e['step_s'] * 1e3:g} ms: diverged" for e in b["step_search"])
     rows = [
-        ("| figure | diagram | baseline (plain numpy loop) | diagram / baseline |"),
+        ("| figure | diagram | baseline (plain RK4 loop, no Diagram; same controller functions) | diagram / baseline |"),
         ("|---|---|---|---|"),
         (f"| Section V continuous, wall s per simulated s ({c['sim_seconds']:g} s simulated) "
          f"| {d['wall_s_per_sim_s']:.3f} (real-time factor {d['realtime_factor']:.2f}; "
@@ -673,7 +673,8 @@ def markdown(results: dict) -> str:
         f"- latency: {lat['calls_per_run']} calls per run over {lat['distinct_inputs']} recorded inputs; "
         f"the systems agree with the plain functions to {lat['max_abs_difference_drake_vs_plain']:.1e} "
         f"(torque and weight rate), the fixed-rate controller's torque to "
-        f"{lat['max_abs_tau_difference_sampled_vs_plain']:.1e} N m",
+        f"{lat['max_abs_tau_difference_sampled_vs_plain']:.1e} N m (the same compiled functions behind all three: "
+        f"this checks the wiring; tests/test_kernels.py checks the kernels against readable numpy)",
         f"- derivative evaluation: {nodes['calls_per_run']} calls per run, each at a new (t, x)",
         f"- benchmark wall time {results['benchmark_wall_s']:.0f} s",
         "",

@@ -248,8 +248,9 @@ def rbf_basis(Z, inv_scale, centers, centers_sq, inv_width_sq):
 
 
 def compiled_cache_present() -> bool:
-    """Whether numba's cache already holds the kinematic loop (so a run starts
-    without compiling); False when it cannot tell."""
+    """Whether numba's cache already holds the kinematic loop (so a run most
+    likely starts without compiling: a cache made stale by an edit still
+    counts); False when it cannot tell."""
     try:
         return os.path.exists(kinematic_loop._cache._cache_file._index_path)
     except AttributeError:  # numba internals moved

@@ -25,7 +25,7 @@ class RbfNetwork:
     input.  ``centers`` is (l, m), ``widths`` (l,), ``input_scale`` (m,)."""
 
     def __init__(self, centers, widths, input_scale):
-        self.centers = np.asarray(centers, dtype=float)
+        self.centers = np.ascontiguousarray(centers, dtype=float)
         self.num_nodes, self.input_size = self.centers.shape
         self.widths = np.broadcast_to(np.asarray(widths, dtype=float), (self.num_nodes,)).copy()
         self.input_scale = np.broadcast_to(np.asarray(input_scale, dtype=float), (self.input_size,)).copy()

@@ -20,8 +20,11 @@ their sets (``phi_hat`` clipped to its box, ``W_hat`` scaled onto
 ``Lw <= Wm``: the outputs of ``KinematicParameterEstimator`` and
 ``RbfWeightAdaptation``), while the projected laws act on the raw states.
 
-It isolates what the systems framework costs, and is an independent
-cross-check of the diagram (``tests/test_reference_loop.py``).
+It isolates what the systems framework costs, and cross-checks the diagram
+(``tests/test_reference_loop.py``): its integrator, its path through the
+plant's dynamics, the sensor, the projections and the wiring are its own; the
+controller functions are the diagram's (compiled, ``kernels``), checked
+against readable numpy in ``tests/test_kernels.py``.
 """
 
 from __future__ import annotations

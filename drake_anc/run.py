@@ -42,6 +42,10 @@ class RunResult:
         return self.simulated_time / self.wall_time if self.wall_time > 0 else float("inf")
 
 
+#: The longest interval between two checks of the position error (s).
+POSITION_CHECK_MAX_PERIOD = 0.01
+
+
 @jit
 def state_checks(x, velocities, phi, lower, upper, weights, weight_gain, weight_bound):
     """The monitor's per-step checks on the diagram's continuous state ``x``
@@ -79,7 +83,8 @@ class DivergenceMonitor:
     It runs after every integration step, so it reads the diagram's whole
     continuous state with one copy and slices it (NaN, speed and the
     projection excursions are checked every step); the position error is
-    checked once per ``log_period``."""
+    checked once per ``log_period`` or 10 ms, whichever is shorter, so a
+    position divergence is reported up to that late."""
 
     def __init__(self, loop: ClosedLoop):
         self._loop = loop
@@ -123,8 +128,9 @@ class DivergenceMonitor:
         self.divergence: Optional[Divergence] = None
         # |pd - p| needs the sensor and the trajectory at the new state, a
         # derivative evaluation's worth of work the integrator does not reuse:
-        # it is checked once per log period instead of after every step.
-        self._position_check_period = loop.scenario.log_period
+        # it is checked once per log period (at most 10 ms) instead of after
+        # every step.
+        self._position_check_period = min(loop.scenario.log_period, POSITION_CHECK_MAX_PERIOD)
         self._next_position_check = -np.inf
 
     def __call__(self, root_context):

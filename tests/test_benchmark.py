@@ -20,7 +20,7 @@ def test_quick_benchmark_writes_its_table_and_json(tmp_path):
 
     table = (out / "results.md").read_text()
     assert table in proc.stdout  # what it prints is what it writes
-    assert "| figure | diagram | baseline (plain numpy loop) | diagram / baseline |" in table
+    assert "| figure | diagram | baseline (plain RK4 loop, no Diagram; same controller functions) | diagram / baseline |" in table
     for label, _ in SAMPLED_CASES:
         assert f"sampled controller, {label}" in table
     for l in (16, 64, 256, 1024):

@@ -29,7 +29,7 @@ def test_rotation_conversions_match_drake():
         q = random_quaternion(RNG)
         np.testing.assert_allclose(kernels.rotation_from_wxyz(q), RotationMatrix(Quaternion(q)).matrix(),
                                    atol=1e-15)
-        # Drake normalises a non-unit quaternion; so does the kernel.
+        # The kernel applies eq. (2) to q / |q| (pydrake refuses a non-unit one).
         np.testing.assert_allclose(kernels.rotation_from_wxyz(2.5 * q), RotationMatrix(Quaternion(q)).matrix(),
                                    atol=1e-15)
     for R in [rotation_from_wxyz(random_quaternion(RNG)) for _ in range(300)] + half_turns():
