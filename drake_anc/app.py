@@ -125,22 +125,31 @@ def publish(tmp: Path, out: Path) -> None:
     (Linux ``renameat2(RENAME_EXCHANGE)``), so ``out`` is always a complete
     result; the replaced one then lies under the ``.incomplete-`` name and is
     removed.  Where the exchange is not available, the old folder is first
-    renamed to an ``.incomplete-`` name."""
-    blocked = {signal.SIGINT, signal.SIGTERM}
-    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, blocked)
+    renamed to an ``.incomplete-`` name.
+
+    The signals are held by Python handlers that only record them (blocking
+    them with ``pthread_sigmask`` would not do: the mask is per thread, and a
+    signal delivered to another thread, Meshcat's server for one, still
+    interrupts this one); a held signal raises ``KeyboardInterrupt`` once the
+    swap is done."""
+    held = []
+    previous = {s: signal.signal(s, lambda signum, frame: held.append(signum))
+                for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         if not out.exists():
             tmp.rename(out)
-            return
-        if _exchange(tmp, out):
+        elif _exchange(tmp, out):
             shutil.rmtree(tmp)
-            return
-        old = out.with_name(f".{out.name}.incomplete-old-{os.getpid()}")
-        out.rename(old)
-        tmp.rename(out)
-        shutil.rmtree(old)
+        else:
+            old = out.with_name(f".{out.name}.incomplete-old-{os.getpid()}")
+            out.rename(old)
+            tmp.rename(out)
+            shutil.rmtree(old)
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    if held:
+        raise KeyboardInterrupt
 
 
 def _exchange(a: Path, b: Path) -> bool:

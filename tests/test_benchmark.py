@@ -42,7 +42,7 @@ def test_quick_benchmark_writes_its_table_and_json(tmp_path):
     assert latency["max_abs_tau_difference_sampled_vs_plain"] < 1e-9  # and the fixed-rate controller's
     rows = results["node_count"]["rows"]
     assert [r["l"] for r in rows] == [16, 64, 256, 1024]
-    assert next(r for r in rows if r["l"] == 64)["diagram_ratio_to_l64"] == 1.0
+    assert all(r["diagram_us"] > 0 and r["plain_us"] > 0 for r in rows)
     rows = results["sampled_controller"]["rows"]
     assert [r["case"] for r in rows] == [label for label, _ in SAMPLED_CASES]
     for r in rows:

@@ -7,6 +7,7 @@ SIGTERM and SIGKILL, and check that no truncated result ever looks whole.
 """
 
 import hashlib
+import os
 import signal
 import subprocess
 import sys
@@ -125,10 +126,12 @@ def test_killed_forced_rerun_keeps_the_previous_complete_result(tmp_path):
 
 
 # ---------------------------------------------------------------- the --force swap
-# An interrupt can also land between the steps that swap a --force result into
-# place (app.py: out -> .out.old-PID, tmp -> out, rmtree(old)).  The window is
-# microseconds wide, so it is hit deterministically here, in-process, by making
-# the step raise KeyboardInterrupt (what Ctrl-C or SIGTERM raise there).
+# publish() swaps a --force result into place with SIGINT and SIGTERM blocked:
+# atomically with renameat2(RENAME_EXCHANGE) where Linux has it, otherwise
+# out -> .out.incomplete-old-PID, tmp -> out, rmtree(old).  A real signal is
+# held until the swap is done; the fallback's steps are also made to raise
+# KeyboardInterrupt here (the window is microseconds wide), to show that no
+# step leaves a folder that looks complete but is not.
 
 def _forced_rerun_interrupted_at(tmp_path, monkeypatch, interrupt):
     from drake_anc import app
@@ -143,7 +146,7 @@ def _forced_rerun_interrupted_at(tmp_path, monkeypatch, interrupt):
         return 0
 
     monkeypatch.setattr(app, "_run", fake_run)
-    interrupt(monkeypatch)
+    interrupt(monkeypatch, app)
     try:
         code = app.main(["--duration", "0.1", "--out", str(out), "--force", "--quiet"])
     finally:
@@ -151,37 +154,65 @@ def _forced_rerun_interrupted_at(tmp_path, monkeypatch, interrupt):
     return parent, out, code
 
 
-def test_interrupt_between_the_force_renames_keeps_a_complete_result_at_dir(tmp_path, monkeypatch):
-    real_rename = Path.rename
-    calls = []
+def test_a_signal_during_the_exchange_is_held_until_the_new_result_is_in_place(tmp_path, monkeypatch, capsys):
+    def interrupt(mp, app):
+        real_exchange = app._exchange
 
-    def interrupt(mp):
-        def rename(self, target):
-            calls.append(self)
-            if len(calls) == 2:  # tmp.rename(out)
-                raise KeyboardInterrupt
-            return real_rename(self, target)
-        mp.setattr(Path, "rename", rename)
-
-    parent, out, code = _forced_rerun_interrupted_at(tmp_path, monkeypatch, interrupt)
-    assert (out / "summary.json").is_file(), f"DIR is gone; left: {leftovers(parent)}"
-    assert [p.relative_to(parent) for p in summaries_outside_incomplete_folders(parent)] == \
-        [Path("result/summary.json")]
-
-
-def test_interrupt_while_dropping_the_replaced_result_leaves_nothing_that_looks_complete(tmp_path, monkeypatch):
-    import shutil
-    real_rmtree = shutil.rmtree
-
-    def interrupt(mp):
-        def rmtree(path, *args, **kwargs):
-            if ".old-" in Path(path).name:
-                raise KeyboardInterrupt
-            return real_rmtree(path, *args, **kwargs)
-        mp.setattr(shutil, "rmtree", rmtree)
+        def exchange(a, b):
+            os.kill(os.getpid(), signal.SIGINT)  # blocked: delivered after the swap
+            assert real_exchange(a, b), "renameat2(RENAME_EXCHANGE) is not available here"
+            return True
+        mp.setattr(app, "_exchange", exchange)
 
     parent, out, code = _forced_rerun_interrupted_at(tmp_path, monkeypatch, interrupt)
     assert (out / "summary.json").read_text() == "new, complete\n"
     assert [p.relative_to(parent) for p in summaries_outside_incomplete_folders(parent)] == \
         [Path("result/summary.json")], leftovers(parent)
-    assert code == 0, "the new result was written, yet the run reports 'interrupted: nothing written'"
+    assert code == 130 and "interrupted after the result was complete" in capsys.readouterr().err
+
+
+def test_interrupt_between_the_fallback_renames_keeps_a_complete_result_at_dir(tmp_path, monkeypatch):
+    real_rename = Path.rename
+    calls = []
+
+    def interrupt(mp, app):
+        mp.setattr(app, "_exchange", lambda a, b: False)  # no renameat2: the fallback
+
+        def rename(self, target):
+            calls.append(self)
+            if len(calls) == 2:  # tmp.rename(out), after out -> .incomplete-old-
+                raise KeyboardInterrupt
+            return real_rename(self, target)
+        mp.setattr(Path, "rename", rename)
+
+    parent, out, code = _forced_rerun_interrupted_at(tmp_path, monkeypatch, interrupt)
+    assert len(calls) == 2, "the interrupt was not reached"
+    assert [p.relative_to(parent) for p in summaries_outside_incomplete_folders(parent)] == [], \
+        f"a folder that looks complete is left: {leftovers(parent)}"
+    assert code == 130
+
+
+@pytest.mark.parametrize("exchange", [True, False], ids=["exchange", "fallback"])
+def test_interrupt_while_dropping_the_replaced_result_leaves_nothing_that_looks_complete(
+        tmp_path, monkeypatch, exchange):
+    import shutil
+    real_rmtree = shutil.rmtree
+    hit = []
+
+    def interrupt(mp, app):
+        if not exchange:
+            mp.setattr(app, "_exchange", lambda a, b: False)
+
+        def rmtree(path, *args, **kwargs):
+            if ".incomplete-" in Path(path).name and (Path(path) / "summary.json").exists():
+                hit.append(path)  # the replaced result, under its .incomplete- name
+                raise KeyboardInterrupt
+            return real_rmtree(path, *args, **kwargs)
+        mp.setattr(shutil, "rmtree", rmtree)
+
+    parent, out, code = _forced_rerun_interrupted_at(tmp_path, monkeypatch, interrupt)
+    assert hit, "the interrupt was not reached"
+    assert (out / "summary.json").read_text() == "new, complete\n"
+    assert [p.relative_to(parent) for p in summaries_outside_incomplete_folders(parent)] == \
+        [Path("result/summary.json")], leftovers(parent)
+    assert code == 130, "the new result is in place, so the run must say it was interrupted after it"

@@ -131,13 +131,14 @@ def test_kinematic_loop_kernel_matches_the_readable_loop(options):
         got, expected = loop.compute(*inputs), numpy_loop(loop, *inputs)
         cond = expected[_COND][0]
         damped += cond > loop._max_cond
-        fast += cond <= loop._max_cond / 4  # the kernel's Gram-matrix path (no null space)
+        fast += cond <= loop._max_cond / 4 and not loop._use_null_space  # the kernel's Gram-matrix path
         scale = 1.0 + np.abs(expected).max()
         if cond < 1e8:  # the condition number itself is noise at a singular phi_hat
             np.testing.assert_allclose(got[_COND], expected[_COND], rtol=1e-9)
         rest = np.r_[np.arange(0, 53), np.arange(54, got.size)]
         np.testing.assert_allclose(got[rest], expected[rest], atol=1e-10 * scale * max(1.0, min(cond, 1e6)))
-    assert damped > 0 and fast > 0  # the damped branch and the fast path were exercised
+    assert damped > 0  # the damped branch was exercised
+    assert fast > 0 or loop._use_null_space  # and the fast path, where the kernel has one
 
 
 def test_rbf_kernel_is_eq_6():

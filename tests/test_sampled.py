@@ -45,7 +45,19 @@ def test_sampling_rule_numbers():
     s = load_scenario()
     fast, slow = sampling_report(s, 1 / 2000), sampling_report(s, 1 / 1000)
     assert fast.robust_slope == pytest.approx(2 * 0.2785 * 20 ** 2 / 0.5)
-    assert fast.max_eigenvalue == pytest.approx(slow.max_eigenvalue)
+    # lambda_max(M^-1 (K1 + slope)) with M of the simulated plant at the start pose:
+    from pydrake.multibody.plant import MultibodyPlant
+
+    from drake_anc import puma560
+    plant = MultibodyPlant(0.0)
+    puma560.add_puma560(plant)
+    plant.Finalize()
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, np.full(6, np.pi / 4))
+    M = plant.CalcMassMatrix(context)
+    lam = np.max(np.linalg.eigvals(np.linalg.solve(M, np.diag(20.0 + np.full(6, fast.robust_slope)))).real)
+    assert fast.max_eigenvalue == pytest.approx(lam, rel=1e-6)
+    assert fast.h_lambda == pytest.approx(lam / 2000) and slow.h_lambda == pytest.approx(lam / 1000)
     assert 1.0 < fast.h_lambda < 2.0 and fast.stable  # 2 kHz: stable (oscillatory)
     assert slow.h_lambda > 2.0 and not slow.stable  # 1 kHz: unstable
     aware = sampling_report(s, 1 / 1000, rate_aware=True)
@@ -75,7 +87,7 @@ def sampled_runs():
     }
 
 
-def test_1khz_chatters_and_the_rate_aware_term_removes_it(sampled_runs, caplog):
+def test_1khz_chatters_and_the_rate_aware_term_removes_it(sampled_runs):
     chatter = wrist_torque_ripple(sampled_runs["1 kHz, unstable"])
     smooth = wrist_torque_ripple(sampled_runs["1 kHz, rate-aware"])
     at_2khz = wrist_torque_ripple(sampled_runs["2 kHz"])
@@ -83,6 +95,35 @@ def test_1khz_chatters_and_the_rate_aware_term_removes_it(sampled_runs, caplog):
     assert smooth < 0.2 and at_2khz < 0.2
     for name, result in sampled_runs.items():
         assert not result.diverged, name
+
+
+def test_an_oscillatory_rate_builds_with_a_warning(caplog):
+    with caplog.at_level(logging.WARNING, logger="drake_anc"):
+        build_closed_loop(load_scenario(data="controller: {sample_rate_hz: 2000}\n"))
+    assert any("2000 Hz" in r.getMessage() and "oscillates" in r.getMessage() for r in caplog.records)
+
+
+def test_one_sample_keeps_the_adaptive_states_in_their_sets():
+    """phi_hat on its upper bound with an outward rate, and W_hat beyond the
+    ball Lw <= Wm: the sampled step clips one and scales the other back."""
+    s = load_scenario()
+    net = network_from_config(s.network)
+    system = SampledAdaptiveNnController(s, net, 5e-4)
+    context = system.CreateDefaultContext()
+    upper = np.asarray(s.kinematics.upper)
+    W = np.full(64 * 6, 1.0) * np.sqrt(2.0 * 500.0 * 500.0 / (64 * 6))  # Lw = 2 Wm
+    system.set_adaptive_state(context, upper, W)
+    x = np.concatenate([np.full(6, np.pi / 4), np.zeros(6)])
+    pose = np.array([0.017, -0.196, 0.326, 0.1, 0.7, 0.1, 0.7])
+    pose[3:] /= np.linalg.norm(pose[3:])
+    system.GetInputPort("plant_state").FixValue(context, x)
+    system.GetInputPort("pose").FixValue(context, pose)
+    system.GetInputPort("reference").FixValue(context, np.concatenate(
+        [[0.02, -0.25, 0.40], np.zeros(6), [-0.5, 0.5, 0.5, 0.5], np.zeros(6)]))
+    updated = system.EvalUniquePeriodicDiscreteUpdate(context)
+    phi_next, W_next = updated.get_vector(1).get_value(), updated.get_vector(2).get_value()
+    assert np.all(phi_next <= upper) and np.all(phi_next >= np.asarray(s.kinematics.lower))
+    assert W_next @ W_next / 500.0 == pytest.approx(500.0, rel=1e-12)  # on the ball, not beyond
 
 
 def test_sampled_runs_track_like_the_continuous_one(sampled_runs):

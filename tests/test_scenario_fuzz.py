@@ -115,7 +115,7 @@ RULES = {
     "trajectory.frequency": ANY,
     "trajectory.frequency_multiplier": VEC(3),
     "trajectory.orientation_motion": CHOICE("constant", "rocking"),
-    "trajectory.rocking_axis": VEC(3, whole="nonzero"),
+    "trajectory.rocking_axis": VEC(3, whole="moderate"),
     "trajectory.rocking_amplitude": ANY,
     "trajectory.rocking_frequency": ANY,
     "trajectory.ramp_rate": POS,
@@ -148,7 +148,7 @@ RULES = {
     "controller.rate_aware_robust_term": FREE,
     "controller.allow_unstable_sampling": FREE,
     "network.enabled": FREE,
-    "network.num_nodes": ("int", 1),
+    "network.num_nodes": ("int", 1, 100_000),
     "network.gain": POS,
     "network.weight_bound": POS,
     "network.initial_weight": ANY,
@@ -176,17 +176,6 @@ def _pyyaml_number(text):
     except yaml.YAMLError:
         return False
     return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-def _known_bug(value):
-    """Values that break the contract today (none: the ones found are fixed
-    and have regression tests at the end); kept as the hook for the next."""
-    return False
-
-
-def _known_bug_tree(raw):
-    """Whole trees that break the contract today (none; see ``_known_bug``)."""
-    return False
 
 
 def _as_float(value):
@@ -277,7 +266,8 @@ def _scalar(value, kind, name, e):
     if kind is float:
         v = _as_float(value)
     elif kind is int:
-        v = value if isinstance(value, int) and not isinstance(value, bool) else None
+        # README "Scenarios and bad input": integers beyond +-2^31 are refused.
+        v = value if isinstance(value, int) and not isinstance(value, bool) and abs(value) <= 2 ** 31 else None
     elif kind is bool:
         v = value if isinstance(value, bool) else None
     else:
@@ -298,10 +288,11 @@ def _scalar_rule(v, rule, name, e):
     kind = rule[0]
     ok = {
         "num": lambda: _num_ok(v, rule[1]),
-        "int": lambda: v >= rule[1],
+        "int": lambda: rule[1] <= v <= (rule[2] if len(rule) > 2 else math.inf),
         "free": lambda: True,
         "choice": lambda: v in rule[1],
-        "name": lambda: bool(v) and not any(c in v for c in "/\\\0"),
+        # a file-name-safe word: letters, digits, '_', '-', '.' (not first), at most 64
+        "name": lambda: re.fullmatch(r"[A-Za-z0-9_-][A-Za-z0-9_.-]{0,63}", v) is not None,
     }[kind]()
     if not ok:
         e.violations.add(name)
@@ -330,7 +321,7 @@ def _vector_rule(items, rule, name, e):
     if whole == "zeros" and np.any(q):
         e.violations.add(name)
         return BAD
-    if whole == "nonzero" and np.linalg.norm(q) < 1e-9:
+    if whole == "moderate" and not 1e-9 < np.max(np.abs(q)) < 1e100:  # a direction
         e.violations.add(name)
         return BAD
     return items
@@ -393,8 +384,6 @@ def check(text, raw, invalid_yaml=None):
     the outcome against the oracle.  ``invalid_yaml``: a substring the
     'not valid YAML' message must hold instead."""
     note(f"text:\n{text}")
-    if invalid_yaml is None and _known_bug_tree(raw):
-        reject()
     if invalid_yaml is not None:
         with pytest.raises(ScenarioError) as info:
             load_scenario(data=text)
@@ -442,7 +431,7 @@ non_finite = st.sampled_from(NON_FINITE)
 strings = st.one_of(st.sampled_from(WORDS), st.text(max_size=10),
                     # "1e3", "-2E+7": floats in YAML 1.2, strings to PyYAML
                     st.from_regex(r"[-+]?[0-9]{1,3}[eE][-+]?[0-9]{1,3}", fullmatch=True),
-                    ).filter(lambda s: not _known_bug(s))
+                    )
 scalars = st.one_of(numbers, non_finite, strings, st.booleans(), st.none(), st.dates())
 anything = st.recursive(scalars, lambda inner: st.one_of(
     st.lists(inner, max_size=7), st.dictionaries(st.text(max_size=6), inner, max_size=3)), max_leaves=8)
@@ -633,6 +622,15 @@ def test_the_oracle_accepts_the_default_and_knows_the_classic_mistakes():
     assert expect({"durration": 5}).violations == {"durration"}
     assert expect({"network": {"initial_weight": 30.0}}).violations == {"network.initial_weight"}
     assert expect({"trajectory": {"orientation_wxyz": [1, 0, 0, 0.1]}}).violations == {"trajectory.orientation_wxyz"}
+    # Limits the validator gained after the oracle was first written (kept in step
+    # with it, and checked against load_scenario itself):
+    for raw, field in (({"name": "a b"}, "name"), ({"name": ".hidden"}, "name"),
+                       ({"network": {"num_nodes": 200000}}, "network.num_nodes"),
+                       ({"network": {"seed": 10 ** 10}}, "network.seed"),
+                       ({"trajectory": {"rocking_axis": [1e200, 0, 0]}}, "trajectory.rocking_axis")):
+        assert expect(raw).violations == {field}, raw
+        with pytest.raises(ScenarioError, match=re.escape(field)):
+            load_scenario(data=yaml.safe_dump(raw))
 
 
 def _text_mutation(data, text):
@@ -712,20 +710,7 @@ def test_broken_yaml_text_is_refused_as_invalid_yaml_or_checked_like_any_file(da
         check(text, None, invalid_yaml=verdict)
         return
     raw = yaml.safe_load(text)
-    if any(_known_bug(v) for v in _leaves(raw)):
-        reject()
     check(text, raw)
-
-
-def _leaves(tree):
-    if isinstance(tree, dict):
-        for v in tree.values():
-            yield from _leaves(v)
-    elif isinstance(tree, list):
-        for v in tree:
-            yield from _leaves(v)
-    else:
-        yield tree
 
 
 @settings(max_examples=5, **FUZZ)
