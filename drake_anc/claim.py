@@ -57,7 +57,6 @@ def main(argv=None) -> int:
         x = [q["bound_argument"] for q in sel]
         axes[0].loglog(x, [q["position_rms_m"] * 1e3 for q in sel], "o-", label=f"K1 = {K1:g}, Kp = {sel[0]['Kp']:g}" if sel else None)
         axes[1].loglog(x, [q["orientation_rms_deg"] for q in sel], "o-", label=f"K1 = {K1:g}" if sel else None)
-    xs = np.array(sorted({q["bound_argument"] for q in pts}))
     axes[0].set_xlabel("sqrt(eps1 / lambda_min(K))")
     axes[1].set_xlabel("sqrt(eps1 / lambda_min(K))")
     axes[0].set_ylabel("steady position error RMS (mm)")

@@ -19,7 +19,7 @@ import yaml
 
 from . import puma560
 from .scenario import ScenarioError, dump_scenario, load_scenario
-from .sweep import atomic_write_text, finished_runs, run_id
+from .sweep import merge_overrides, atomic_write_text, finished_runs, run_id
 
 REPO = Path(__file__).resolve().parents[1]
 STEADY_AFTER = 5.0
@@ -40,18 +40,11 @@ CONTROLLERS = {
 SCENARIOS = ("scenarios/section_v.yaml", "scenarios/rocking_orientation.yaml", "scenarios/figure_eight.yaml")
 
 
-def _merge(base, over):
-    out = dict(base)
-    for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
-
-
 def controller_available(name) -> bool:
     """A controller whose builder refuses (not implemented) is left out, and said so."""
     from .diagram import build_closed_loop
     try:
-        build_closed_loop(load_scenario(data=yaml.safe_dump(_merge({"duration": 0.01}, CONTROLLERS[name][1]))))
+        build_closed_loop(load_scenario(data=yaml.safe_dump(merge_overrides({"duration": 0.01}, CONTROLLERS[name][1]))))
         return True
     except ValueError:
         return False
@@ -64,7 +57,7 @@ def plan(scenario_files, controllers, duration):
         if duration is not None:
             base["duration"] = float(duration)
         for name in controllers:
-            text = dump_scenario(load_scenario(data=yaml.safe_dump(_merge(base, CONTROLLERS[name][1]))))
+            text = dump_scenario(load_scenario(data=yaml.safe_dump(merge_overrides(base, CONTROLLERS[name][1]))))
             jobs.append((run_id(text), text, {"scenario": base["name"], "controller": name}))
     return jobs
 

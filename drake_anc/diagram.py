@@ -175,7 +175,8 @@ def add_sampled_adaptive_nn_controller(plug: ControllerPlug) -> Dict[str, object
     if report.chatters:
         logging.getLogger("drake_anc").warning(report.message())
     controller = plug.builder.AddNamedSystem("sampled_controller", SampledAdaptiveNnController(
-        s, network_from_config(s.network), period, robust_epsilon=report.effective_epsilon))
+        s, network_from_config(s.network), period, robust_epsilon=report.effective_epsilon,
+        kinematics=plug.kinematics))
     plug.connect_measurements(controller)
     ports = {name: controller.GetOutputPort(name) for name in ("tau", "phi_hat", "e1", "eq", "e2", "thd_d")}
     if s.network.enabled:
@@ -191,9 +192,6 @@ def _controllers():
         "joint_pd_gravity": joint_pd.add_joint_pd_gravity_controller,
         "adaptive_jacobian": adaptive_jacobian.add_adaptive_jacobian_controller,
     }
-
-
-CONTROLLER_KINDS = ("adaptive_nn", "computed_torque", "joint_pd_gravity", "adaptive_jacobian")
 
 
 def build_closed_loop(scenario: Scenario, meshcat=None, true_phi=None) -> ClosedLoop:

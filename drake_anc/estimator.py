@@ -52,8 +52,8 @@ class KinematicParameterEstimator(LeafSystem):
     carries the state a little past it (about 1e-5 m in Section V); there the
     projected rate holds it.  The output ``phi_hat`` is the state clipped to
     the box, so the controller never evaluates ``J_hat`` outside it; the raw
-    state is the output ``phi_hat_state`` and ``boundary_excursion`` measures
-    how far it is outside."""
+    state is the output ``phi_hat_state`` (the divergence monitor reports how
+    far it went outside)."""
 
     def __init__(self, initial_estimate, lower, upper, gain, adapt=True, composite_gain=0.0):
         super().__init__()
@@ -83,11 +83,6 @@ class KinematicParameterEstimator(LeafSystem):
     def box(self):
         """``(lower, upper)`` of the projection (27)."""
         return self._lower, self._upper
-
-    def boundary_excursion(self, context) -> float:
-        """How far the state lies outside the box (0 inside)."""
-        x = context.get_continuous_state_vector().CopyToVector()
-        return max(0.0, float(np.max(np.maximum(self._lower - x, x - self._upper))))
 
     def rate(self, phi_hat, regression_term, prediction_term=None):
         """Projected law (25), plus the composite term when enabled, as a plain function."""

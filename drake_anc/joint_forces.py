@@ -28,13 +28,6 @@ def coulomb_friction(thd, positive, negative, smoothing_velocity):
     return np.where(s > 0.0, positive * s, -negative * s)
 
 
-@jit
-def section_v_joint_force(t, thd, positive, negative, smoothing_velocity, disturbance_scale):
-    """``-(F_c(thd) + disturbance_scale tau_ed(t))`` with the Section V ``tau_ed``."""
-    return -(coulomb_friction(thd, positive, negative, smoothing_velocity)
-             + disturbance_scale * section_v_disturbance(t))
-
-
 class JointFrictionAndDisturbance(LeafSystem):
     """Input ``plant_state`` ([theta; thd]); output ``generalized_force`` =
     ``-(friction_scale F_c(thd) + disturbance_scale tau_ed(t))``."""
@@ -54,12 +47,7 @@ class JointFrictionAndDisturbance(LeafSystem):
                                      prerequisites_of_calc={self._state.ticket(), self.time_ticket()})
 
     def force(self, t, thd):
-        if self._disturbance is section_v_disturbance:  # one compiled call
-            return section_v_joint_force(float(t), thd, self._pos, self._neg, self._v, self._dscale)
-        f = coulomb_friction(thd, self._pos, self._neg, self._v)
-        if self._dscale:
-            f = f + self._dscale * self._disturbance(t)
-        return -f
+        return -(coulomb_friction(thd, self._pos, self._neg, self._v) + self._dscale * self._disturbance(t))
 
     def _calc(self, context, output):
         thd = self._state.Eval(context)[self._n:]

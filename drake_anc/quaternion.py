@@ -30,11 +30,15 @@ def B_matrix(q) -> np.ndarray:
     return np.vstack([-qv[None, :], qo * np.eye(3) - skew(qv)])
 
 
+def canonical(q) -> np.ndarray:
+    """The one of ``q``, ``-q`` (the same rotation) with ``w >= 0``."""
+    return -q if q[0] < 0 else q
+
+
 def quaternion_from_rotation(R) -> np.ndarray:
     """``[w, x, y, z]`` of a rotation matrix with ``w >= 0`` (Drake's
     conversion; the sign is then made canonical)."""
-    q = RotationMatrix(np.asarray(R)).ToQuaternion().wxyz()
-    return -q if q[0] < 0 else q
+    return canonical(RotationMatrix(np.asarray(R)).ToQuaternion().wxyz())
 
 
 def rotation_from_wxyz(q) -> np.ndarray:

@@ -22,9 +22,10 @@ their sets (``phi_hat`` clipped to its box, ``W_hat`` scaled onto
 
 It isolates what the systems framework costs, and cross-checks the diagram
 (``tests/test_reference_loop.py``): its integrator, its path through the
-plant's dynamics, the sensor, the projections and the wiring are its own; the
-controller functions are the diagram's (compiled, ``kernels``), checked
-against readable numpy in ``tests/test_kernels.py``.
+plant's dynamics, the sensor and the wiring are its own; the controller
+functions and the projections are the diagram's (compiled), checked against
+readable numpy and the equations in ``tests/test_kernels.py`` and
+``tests/test_systems.py``.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from pydrake.multibody.plant import MultibodyPlant
 
 from . import puma560
 from .diagram import END_EFFECTOR_BODY, add_payload
-from .estimator import KinematicParameterEstimator
+from .estimator import KinematicParameterEstimator, clip_to_box
 from .joint_forces import JointFrictionAndDisturbance
 from .kinematic_loop import _COND, _E1, _E2, _EQ, _THD_D, _Z1, KinematicLoop
 from .quaternion import quaternion_from_rotation
@@ -46,7 +47,7 @@ from .rbf import network_from_config
 from .scenario import Scenario, validate
 from .torque_controller import AdaptiveNeuralTorqueController
 from .trajectory import trajectory_from_config
-from .weight_adaptation import weight_rate
+from .weight_adaptation import onto_ball, weight_norm, weight_rate
 
 #: Names of the logged signals, as in ``run.collect_logs`` (plus ``t``).
 LOG_NAMES = ("plant_state", "p", "q", "pd", "qd", "e1", "eq", "e2", "thd_d",
@@ -125,15 +126,12 @@ class ReferenceLoop:
 
     def projected_phi_hat(self, phi_state) -> np.ndarray:
         """The estimator's output: the state clipped to its box."""
-        return np.clip(phi_state, self._lower, self._upper)
+        return clip_to_box(phi_state, self._lower, self._upper)
 
     def projected_weights(self, W_state):
         """The weight system's outputs ``(W_hat, Lw)``: the state scaled onto
         ``Lw <= Wm`` when it lies outside."""
-        Lw = W_state @ W_state / self._gain
-        if Lw > self._Wm:
-            return W_state * np.sqrt(self._Wm / Lw), self._Wm
-        return W_state, Lw
+        return onto_ball(W_state, self._gain, self._Wm)
 
     def measured_pose(self, x_plant):
         """``p``, ``q`` of the end-effector body, from the plant (the sensor)."""
@@ -186,7 +184,7 @@ class ReferenceLoop:
             "e1": out[_E1], "eq": out[_EQ], "e2": out[_E2], "thd_d": out[_THD_D],
             "jacobian_condition": out[_COND], "phi_hat": self.projected_phi_hat(x[self._phi]),
             "phi_hat_state": x[self._phi].copy(), "Lw": np.array([Lw]),
-            "Lw_state": np.array([x[self._W] @ x[self._W] / self._gain]),
+            "Lw_state": np.array([weight_norm(x[self._W], self._gain)]),
             "tau": tau, "network_torque": S @ W, "joint_force": joint_force,
         }
         return xdot, sig

@@ -11,6 +11,7 @@ from pydrake.systems.framework import EventStatus
 from .diagram import ClosedLoop, build_closed_loop
 from .kernels import jit
 from .scenario import Scenario
+from .weight_adaptation import weight_norm
 
 
 @dataclass
@@ -47,13 +48,12 @@ POSITION_CHECK_MAX_PERIOD = 0.01
 
 
 @jit
-def state_checks(x, velocities, phi, lower, upper, weights, weight_gain, weight_bound):
+def state_checks(x, velocities, phi, lower, upper):
     """The monitor's per-step checks on the diagram's continuous state ``x``
-    in one compiled pass.  ``velocities``, ``phi``, ``weights`` are (start,
-    stop) spans of ``x`` (empty when absent).  Returns ``(first non-finite
-    index or -1, index of the fastest joint in the velocity span, its speed,
-    phi_hat excursion past [lower, upper], relative excess of Lw over the
-    bound)``."""
+    in one compiled pass.  ``velocities``, ``phi`` are (start, stop) spans of
+    ``x`` (empty when absent).  Returns ``(first non-finite index or -1, index
+    of the fastest joint in the velocity span, its speed, phi_hat excursion
+    past [lower, upper])``."""
     bad = -1
     for i in range(x.size):
         if not np.isfinite(x[i]):
@@ -68,11 +68,7 @@ def state_checks(x, velocities, phi, lower, upper, weights, weight_gain, weight_
     for i in range(phi[1] - phi[0]):
         v = x[phi[0] + i]
         phi_excursion = max(phi_excursion, lower[i] - v, v - upper[i])
-    weight_excursion = 0.0
-    if weights[1] > weights[0]:
-        w = x[weights[0]:weights[1]]
-        weight_excursion = max(0.0, (w @ w) / weight_gain / weight_bound - 1.0)
-    return bad, fastest, speed, phi_excursion, weight_excursion
+    return bad, fastest, speed, phi_excursion
 
 
 class DivergenceMonitor:
@@ -113,7 +109,7 @@ class DivergenceMonitor:
         self._velocities = (plant.start + loop.plant.num_positions(), plant.stop)
         # The projection sets of the adaptive states, for their excursions.
         self._phi, self._lower, self._upper = none, np.zeros(0), np.zeros(0)
-        self._weights, self._weight_gain, self._weight_bound = none, 1.0, 1.0
+        self._weights, self._weight_gain, self._weight_bound = None, 1.0, 1.0
         self.excursions = {}
         if diagram.HasSubsystemNamed("estimator"):
             est = diagram.GetSubsystemByName("estimator")
@@ -123,7 +119,7 @@ class DivergenceMonitor:
         if diagram.HasSubsystemNamed("weight_adaptation"):
             w = diagram.GetSubsystemByName("weight_adaptation")
             part = span(w)
-            self._weights, (self._weight_gain, self._weight_bound) = (part.start, part.stop), w.bound
+            self._weights, (self._weight_gain, self._weight_bound) = part, w.bound
             self.excursions["max_Lw_state_excursion_relative"] = 0.0
         self.divergence: Optional[Divergence] = None
         # |pd - p| needs the sensor and the trajectory at the new state, a
@@ -135,9 +131,7 @@ class DivergenceMonitor:
 
     def __call__(self, root_context):
         x = root_context.get_continuous_state_vector().CopyToVector()
-        bad, i, speed, phi_excursion, weight_excursion = state_checks(
-            x, self._velocities, self._phi, self._lower, self._upper, self._weights,
-            self._weight_gain, self._weight_bound)
+        bad, i, speed, phi_excursion = state_checks(x, self._velocities, self._phi, self._lower, self._upper)
         if bad >= 0:
             for part, signal in self._watched:
                 if part.start <= bad < part.stop:
@@ -147,8 +141,9 @@ class DivergenceMonitor:
         e = self.excursions
         if "max_phi_hat_state_excursion_m" in e:
             e["max_phi_hat_state_excursion_m"] = max(e["max_phi_hat_state_excursion_m"], phi_excursion)
-        if "max_Lw_state_excursion_relative" in e:
-            e["max_Lw_state_excursion_relative"] = max(e["max_Lw_state_excursion_relative"], weight_excursion)
+        if self._weights is not None:
+            excess = weight_norm(x[self._weights], self._weight_gain) / self._weight_bound - 1.0
+            e["max_Lw_state_excursion_relative"] = max(e["max_Lw_state_excursion_relative"], excess)
         if speed > self._limit:
             v = float(x[self._velocities[0] + i])
             return self._stop(root_context, "joint speed", v,

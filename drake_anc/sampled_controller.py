@@ -28,12 +28,12 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from . import kernels, puma560
-from .estimator import clip_to_box, project_to_box
-from .kinematic_loop import KinematicLoop
-from .torque_controller import KU, adaptive_torque
+from . import puma560
+from .estimator import KinematicParameterEstimator, clip_to_box
+from .kinematic_loop import _E1, _E2, _EQ, _THD_D, _Z1, KinematicLoop
+from .torque_controller import adaptive_torque, robust_slope
 from .trajectory import REFERENCE_SIZE
-from .weight_adaptation import projected_weight_step
+from .weight_adaptation import projected_weight_step, weight_norm
 
 
 @dataclass
@@ -68,58 +68,37 @@ def inertia_at(theta) -> np.ndarray:
     return model.CalcMassMatrix(context)
 
 
+def _h_lambda(M, K1, slope, period) -> float:
+    """``h lambda_max(M^-1 (K1 + slope))``: the held loop's stability number."""
+    return period * float(np.max(np.linalg.eigvals(np.linalg.solve(M, np.diag(K1 + slope))).real))
+
+
 def sampling_report(scenario, period, rate_aware=False, target=1.0) -> SamplingReport:
     c = scenario.controller
     K1 = np.asarray(c.K1, dtype=float)
     M = inertia_at(scenario.plant.initial_positions)
-    slope = 2.0 * KU * c.robust_bound ** 2 / c.robust_epsilon
-    eps = c.robust_epsilon
+    slope, eps = robust_slope(c.robust_bound, c.robust_epsilon), c.robust_epsilon
     if rate_aware and c.robust_bound > 0:
         slope, eps = rate_aware_slope(M, K1, c.robust_bound, c.robust_epsilon, period, target)
-    lam = float(np.max(np.linalg.eigvals(np.linalg.solve(M, np.diag(K1 + slope))).real))
-    return SamplingReport(period=period, robust_slope=slope, max_eigenvalue=lam, h_lambda=period * lam,
-                          effective_epsilon=eps)
+    h_lambda = _h_lambda(M, K1, slope, period)
+    return SamplingReport(period=period, robust_slope=slope, max_eigenvalue=h_lambda / period,
+                          h_lambda=h_lambda, effective_epsilon=eps)
 
 
 def rate_aware_slope(M, K1, bound, epsilon, period, target=1.0):
     """Largest robust slope ``s <= 2 ku dM1^2 / eps1`` with
     ``h lambda_max(M^-1 (K1 + s)) <= target`` (bisection), and the ``eps1`` that
     gives it."""
-    nominal = 2.0 * KU * bound ** 2 / epsilon
-
-    def h_lambda(s):
-        return period * float(np.max(np.linalg.eigvals(np.linalg.solve(M, np.diag(K1 + s))).real))
-
-    if h_lambda(nominal) <= target:
+    nominal = robust_slope(bound, epsilon)
+    if _h_lambda(M, K1, nominal, period) <= target:
         return nominal, epsilon
     lo, hi = 0.0, nominal
-    if h_lambda(lo) > target:
+    if _h_lambda(M, K1, lo, period) > target:
         return 0.0, float("inf")  # K1 alone is already too stiff for this period
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if h_lambda(mid) <= target else (lo, mid)
-    return lo, 2.0 * KU * bound ** 2 / lo
-
-
-def sampled_update(x, pose, reference, phi, W, loop_constants, network, torque_constants, estimator_constants,
-                   weight_constants, period):
-    """One sample of the fixed-rate controller (module docstring): returns the
-    held torque, ``phi_hat[k+1]``, ``W_hat[k+1]`` (l x n) and ``[e1, eq, e2,
-    thd_d]`` at the sample.  A few compiled calls; deliberately not one
-    compiled function, because numba's cache would not notice edits to the
-    kernels it calls in other modules."""
-    out = kernels.kinematic_loop(x, pose, phi, reference, *loop_constants)
-    m, t = phi.size, kernels.TERMS
-    e2 = out[kernels.E2[0]:kernels.E2[1]]
-    S = kernels.rbf_basis(out[kernels.Z1[0]:kernels.Z1[1]], *network)
-    tau = adaptive_torque(S, W, e2, *torque_constants)
-    gain_b, composite, lower, upper = estimator_constants
-    rate = gain_b * (out[t:t + m] - composite * out[t + m:t + 2 * m])
-    phi_next = clip_to_box(project_to_box(phi, rate, lower, upper) * period + phi, lower, upper)
-    network_on, gain_w, Wm = weight_constants
-    W_next = projected_weight_step(W, S, e2, gain_w, Wm, period) if network_on else W
-    log = np.concatenate([out[kernels.E1[0]:kernels.EQ[1]], e2, out[kernels.THD_D[0]:kernels.THD_D[1]]])
-    return tau, phi_next, W_next, log
+        lo, hi = (mid, hi) if _h_lambda(M, K1, mid, period) <= target else (lo, mid)
+    return lo, robust_slope(bound, 1.0) / lo  # the eps1 whose slope is lo
 
 
 class SampledAdaptiveNnController(LeafSystem):
@@ -130,30 +109,27 @@ class SampledAdaptiveNnController(LeafSystem):
     Outputs: ``tau`` (held), ``phi_hat``, ``Lw``, and the sampled ``e1``,
     ``eq``, ``e2``, ``thd_d`` (held, for logging)."""
 
-    def __init__(self, scenario, network, period, robust_epsilon=None):
+    #: What the sample logs, in this order: the loop's signals at the sample.
+    _LOG = (("e1", 6), ("eq", 4), ("e2", 6), ("thd_d", 6))
+
+    def __init__(self, scenario, network, period, robust_epsilon=None, kinematics=None):
         super().__init__()
         s = scenario
         c, k, nw = s.controller, s.kinematics, s.network
-        self._kin = puma560.kinematics()
-        self._loop = KinematicLoop(self._kin, c.Kp, c.Kv, c.null_space, c.max_condition_number,
+        kinematics = kinematics if kinematics is not None else puma560.kinematics()
+        # The continuous-time blocks' plain functions do the work of one sample.
+        self._loop = KinematicLoop(kinematics, c.Kp, c.Kv, c.null_space, c.max_condition_number,
                                    c.position_error, nw.quaternion_input)
+        self._estimator = KinematicParameterEstimator(k.initial_estimate, k.lower, k.upper, k.gain,
+                                                      k.adapt, k.composite_gain)
         self._net = network
         self._h = float(period)
         self._K1 = np.asarray(c.K1, dtype=float)
-        self._bound = c.robust_bound
+        self._bound = float(c.robust_bound)
         self._eps = float(robust_epsilon if robust_epsilon is not None else c.robust_epsilon)
-        self._lower, self._upper = np.asarray(k.lower, dtype=float), np.asarray(k.upper, dtype=float)
-        self._gain_b = np.asarray(k.gain, dtype=float) if k.adapt else np.zeros(4)
-        self._composite = k.composite_gain
         self._network_on = nw.enabled
-        self._gain_w, self._Wm = nw.gain, nw.weight_bound
-        # What the compiled update needs, grouped as its arguments.
-        self._loop_constants = self._loop.kernel_constants
-        self._network_constants = network.kernel_constants
-        self._torque_constants = (self._K1, float(self._bound), self._eps)
-        self._estimator_constants = (self._gain_b, float(self._composite), self._lower, self._upper)
-        self._weight_constants = (bool(self._network_on), float(self._gain_w), float(self._Wm))
-        l, n = network.num_nodes, 6
+        self._gain_w, self._Wm = float(nw.gain), float(nw.weight_bound)
+        l, n = network.num_nodes, kinematics.n
         self._l, self._n = l, n
         self._state = self.DeclareVectorInputPort("plant_state", 2 * n)
         self._pose = self.DeclareVectorInputPort("pose", 7)
@@ -162,15 +138,16 @@ class SampledAdaptiveNnController(LeafSystem):
         self._phi_group = self.DeclareDiscreteState(BasicVector(np.asarray(k.initial_estimate, dtype=float)))
         w0 = np.full(l * n, nw.initial_weight if nw.enabled else 0.0)
         self._W_group = self.DeclareDiscreteState(BasicVector(w0))
-        self._log_group = self.DeclareDiscreteState(6 + 4 + 6 + 6)  # e1, eq, e2, thd_d at the sample
+        self._log_group = self.DeclareDiscreteState(sum(size for _, size in self._LOG))
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
         self.DeclareStateOutputPort("tau", self._tau_group)
         self.DeclareStateOutputPort("phi_hat", self._phi_group)
         self.DeclareVectorOutputPort("Lw", 1, self._calc_Lw, prerequisites_of_calc={self.xd_ticket()})
-        for name, part in (("e1", slice(0, 6)), ("eq", slice(6, 10)), ("e2", slice(10, 16)),
-                           ("thd_d", slice(16, 22))):
-            self.DeclareVectorOutputPort(name, part.stop - part.start, self._make_log_output(part),
+        start = 0
+        for name, size in self._LOG:
+            self.DeclareVectorOutputPort(name, size, self._make_log_output(slice(start, start + size)),
                                          prerequisites_of_calc={self.xd_ticket()})
+            start += size
 
     def set_adaptive_state(self, context, phi_hat, W_hat):
         """Sets the discrete states ``phi_hat`` (m) and ``W_hat`` (l*n, row-major)."""
@@ -183,16 +160,27 @@ class SampledAdaptiveNnController(LeafSystem):
         return calc
 
     def _calc_Lw(self, context, output):
-        W = context.get_discrete_state(self._W_group).get_value()
-        output.SetAtIndex(0, W @ W / self._gain_w)
+        output.SetAtIndex(0, weight_norm(context.get_discrete_state(self._W_group).get_value(), self._gain_w))
+
+    def step(self, x, pose, reference, phi, W):
+        """One sample (module docstring) as a plain function: the held torque,
+        ``phi_hat[k+1]``, ``W_hat[k+1]`` (l x n) and ``[e1, eq, e2, thd_d]``
+        at the sample."""
+        out = self._loop.compute_stacked(x, pose, phi, reference)
+        e2 = out[_E2]
+        S = self._net.basis(out[_Z1])
+        tau = adaptive_torque(S, W, e2, self._K1, self._bound, self._eps)
+        lower, upper = self._estimator.box
+        rate = self._estimator.rate(phi, out[self._loop.regression_slice], out[self._loop.prediction_slice])
+        phi_next = clip_to_box(phi + self._h * rate, lower, upper)
+        W_next = projected_weight_step(W, S, e2, self._gain_w, self._Wm, self._h) if self._network_on else W
+        return tau, phi_next, W_next, np.concatenate([out[_E1], out[_EQ], e2, out[_THD_D]])
 
     def _update(self, context, discrete_state):
-        tau, phi_next, W_next, log = sampled_update(
+        tau, phi_next, W_next, log = self.step(
             self._state.Eval(context), self._pose.Eval(context), self._reference.Eval(context),
             context.get_discrete_state(self._phi_group).CopyToVector(),
-            context.get_discrete_state(self._W_group).CopyToVector().reshape(self._l, self._n),
-            self._loop_constants, self._network_constants, self._torque_constants,
-            self._estimator_constants, self._weight_constants, self._h)
+            context.get_discrete_state(self._W_group).CopyToVector().reshape(self._l, self._n))
         discrete_state.get_mutable_vector(self._tau_group).SetFromVector(tau)
         discrete_state.get_mutable_vector(self._phi_group).SetFromVector(phi_next)
         discrete_state.get_mutable_vector(self._W_group).SetFromVector(W_next.ravel())

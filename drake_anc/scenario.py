@@ -226,7 +226,7 @@ def load_scenario(filename=None, data=None):
     else:
         text = data if data is not None else "{}"
     try:
-        raw = yaml.load(text, Loader=_StrictLoader)
+        raw = load_yaml(text)
     except yaml.YAMLError as e:
         raise ScenarioError(f"{where}: not valid YAML: {_clean(e)}") from None
     if raw is None:
@@ -271,6 +271,18 @@ _StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _m
 # YAML 1.2 floats such as 1e-4 (no dot) are floats to Drake's reader; teach
 # PyYAML the same, so that only quoted text stays a string.
 _StrictLoader.add_implicit_resolver("tag:yaml.org,2002:float", _YAML12_FLOAT, list("-+0123456789."))
+
+
+def load_yaml(text):
+    """YAML as scenario files are read (also for study files): duplicate keys
+    refused, YAML 1.2 floats (``1e-4``) read as floats."""
+    return yaml.load(text, Loader=_StrictLoader)
+
+
+def is_valid_name(name) -> bool:
+    """A scenario or study name: safe as a file name (letters, digits, ``_ - .``,
+    not starting with ``.``, at most 64 characters)."""
+    return isinstance(name, str) and _NAME.match(name) is not None
 
 
 def _fields_of(schema):
@@ -369,7 +381,7 @@ def _choice(name, value, choices):
 
 def validate(s: Scenario) -> None:
     """Raises ScenarioError naming the first invalid field."""
-    if not isinstance(s.name, str) or not _NAME.match(s.name):
+    if not is_valid_name(s.name):
         raise ScenarioError(f"name: must be 1 to 64 letters, digits, '_', '-' or '.' (not starting "
                             f"with '.'), got {s.name!r}")
     _positive("duration", s.duration)

@@ -4,6 +4,8 @@ reach the controller (think of a camera measuring the tool)."""
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
+from .quaternion import canonical
+
 
 class EndEffectorPoseSensor(LeafSystem):
     """Reads the end-effector body's pose in the world (= task) frame from the
@@ -27,8 +29,7 @@ class EndEffectorPoseSensor(LeafSystem):
 
     def _calc_pose(self, context, output):
         X = self._poses.Eval(context)[self._index]
-        q = X.rotation().ToQuaternion().wxyz()
-        output.SetFromVector(np.concatenate([X.translation(), -q if q[0] < 0 else q]))
+        output.SetFromVector(np.concatenate([X.translation(), canonical(X.rotation().ToQuaternion().wxyz())]))
 
     def _make_calc(self, part):
         def calc(context, output):

@@ -39,7 +39,7 @@ import numpy as np
 import yaml
 
 from . import puma560
-from .scenario import Scenario, ScenarioError, dump_scenario, load_scenario, validate
+from .scenario import Scenario, ScenarioError, dump_scenario, is_valid_name, load_scenario, load_yaml, validate
 
 
 class StudyError(ValueError):
@@ -99,7 +99,7 @@ def load_study(path) -> Study:
     if not path.is_file():
         raise StudyError(f"study file {str(path)!r} does not exist")
     try:
-        raw = yaml.safe_load(path.read_text()) or {}
+        raw = load_yaml(path.read_text()) or {}
     except yaml.YAMLError as e:
         raise StudyError(f"{path}: not valid YAML: {' '.join(str(e).split())}") from None
     if not isinstance(raw, dict):
@@ -108,8 +108,8 @@ def load_study(path) -> Study:
     if unknown:
         raise StudyError(f"{sorted(unknown)[0]}: unknown study field; known: {', '.join(sorted(_STUDY_KEYS))}")
     name = raw.get("name", path.stem)
-    if not isinstance(name, str) or not name or "/" in name:
-        raise StudyError(f"name: must be a non-empty string without '/', got {name!r}")
+    if not is_valid_name(name):
+        raise StudyError(f"name: must be letters, digits, '_', '-' or '.' (not first), at most 64, got {name!r}")
     base_file = raw.get("base_scenario")
     try:
         if base_file is not None:
@@ -123,7 +123,7 @@ def load_study(path) -> Study:
         if not isinstance(overrides, dict):
             raise StudyError(f"overrides: expected a mapping, got {overrides!r}")
         if overrides:
-            base = load_scenario(data=yaml.safe_dump(_merge(yaml.safe_load(dump_scenario(base)), overrides)))
+            base = load_scenario(data=yaml.safe_dump(merge_overrides(yaml.safe_load(dump_scenario(base)), overrides)))
     except ScenarioError as e:
         raise StudyError(f"overrides/base_scenario: {e}") from None
     study = Study(name=name, base=base, source=raw)
@@ -174,10 +174,11 @@ def load_study(path) -> Study:
     return study
 
 
-def _merge(base: dict, over: dict) -> dict:
+def merge_overrides(base: dict, over: dict) -> dict:
+    """``base`` with the (nested) mapping ``over`` written over it."""
     out = dict(base)
     for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        out[k] = merge_overrides(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
     return out
 
 

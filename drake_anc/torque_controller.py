@@ -14,6 +14,11 @@ def robust_term(e2, bound, epsilon):
     return bound * np.tanh(2.0 * KU * bound * e2 / epsilon)
 
 
+def robust_slope(bound, epsilon):
+    """``d gamma1 / d e2`` at ``e2 = 0``: ``2 ku dM1^2 / eps1`` (what makes (23) stiff)."""
+    return 2.0 * KU * bound * bound / epsilon
+
+
 @jit
 def adaptive_torque(S, W, e2, K1, bound, epsilon):
     """Eq. (18) with (21), (23): ``W^T S - K1 e2 - gamma1`` (``W`` is l x n)."""
@@ -49,8 +54,8 @@ class AdaptiveNeuralTorqueController(LeafSystem):
         return adaptive_torque(S, W, e2, self._K1, self._bound, self._eps)
 
     def _calc_tau(self, context, output):
-        output.SetFromVector(adaptive_torque(self._S.Eval(context), self._W.Eval(context).reshape(self._l, self._n),
-                                             self._e2.Eval(context), self._K1, self._bound, self._eps))
+        output.SetFromVector(self.torque(self._S.Eval(context), self._W.Eval(context).reshape(self._l, self._n),
+                                         self._e2.Eval(context)))
 
     def _calc_nn(self, context, output):
         output.SetFromVector(self._network(context))

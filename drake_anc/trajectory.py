@@ -64,7 +64,7 @@ class RockingOrientation:
 
     def __call__(self, t):
         a, a1, a2 = ramped_sine(t, self.A, self.w, self.c)
-        q = (Quaternion(AngleAxis(a, self.u).quaternion().wxyz()).multiply(self.q0)).wxyz()
+        q = AngleAxis(a, self.u).quaternion().multiply(self.q0).wxyz()
         return q / np.linalg.norm(q), self.u * a1, self.u * a2
 
 

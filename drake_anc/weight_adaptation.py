@@ -7,6 +7,21 @@ from .kernels import jit
 
 
 @jit
+def weight_norm(W, gain):
+    """``Lw = Tr(W^T Gamma_w^-1 W) = |W|^2 / gain`` (the set of (28) is ``Lw <= Wm``)."""
+    return np.sum(W * W) / gain
+
+
+@jit
+def onto_ball(W, gain, weight_bound):
+    """``W`` scaled onto ``Lw <= Wm`` when it lies outside, and its ``Lw``."""
+    Lw = weight_norm(W, gain)
+    if Lw > weight_bound:
+        return W * np.sqrt(weight_bound / Lw), weight_bound
+    return W, Lw
+
+
+@jit
 def weight_rate(W, S, e2, gain, weight_bound):
     """Law (26), corrected.  With ``Gamma_w = gain I`` and
     ``Lw = Tr(W^T Gamma_w^-1 W)``:
@@ -18,7 +33,7 @@ def weight_rate(W, S, e2, gain, weight_bound):
     ``Lw >= Wm`` (not ``==``) catches a state an integration step put just past
     the bound."""
     rate = -gain * np.outer(S, e2)
-    Lw = np.sum(W * W) / gain
+    Lw = weight_norm(W, gain)
     if Lw >= weight_bound:
         s = e2 @ (W.T @ S)
         if s <= 0.0:
@@ -30,11 +45,7 @@ def weight_rate(W, S, e2, gain, weight_bound):
 def projected_weight_step(W, S, e2, gain, weight_bound, period):
     """One step of (26) held over ``period``, projected onto ``Lw <= Wm``
     (the fixed-rate controller's update of ``W_hat``)."""
-    W_next = W + period * weight_rate(W, S, e2, gain, weight_bound)
-    Lw = np.sum(W_next * W_next) / gain
-    if Lw > weight_bound:
-        W_next *= np.sqrt(weight_bound / Lw)
-    return W_next
+    return onto_ball(W + period * weight_rate(W, S, e2, gain, weight_bound), gain, weight_bound)[0]
 
 
 class RbfWeightAdaptation(LeafSystem):
@@ -48,8 +59,8 @@ class RbfWeightAdaptation(LeafSystem):
     before the projection switches; on the boundary the corrected law then
     holds ``Lw`` constant.  The output ``W_hat`` is the state scaled onto the
     ball ``Lw <= Wm`` when it lies outside, so the controller never uses
-    weights beyond the bound; ``Lw_state`` is the raw state's and
-    ``boundary_excursion`` its relative excess."""
+    weights beyond the bound; ``Lw_state`` is the raw state's (the divergence
+    monitor reports its largest relative excess)."""
 
     def __init__(self, num_nodes, num_joints, gain, weight_bound, initial_weight=0.0):
         super().__init__()
@@ -57,7 +68,7 @@ class RbfWeightAdaptation(LeafSystem):
         self._gain = float(gain)
         self._Wm = float(weight_bound)
         self._W0 = np.full(self._l * self._n, float(initial_weight))
-        if np.sum(self._W0 ** 2) / self._gain > self._Wm:
+        if weight_norm(self._W0, self._gain) > self._Wm:
             raise ValueError("initial weights violate Tr(W0^T Gamma_w^-1 W0) <= Wm (28)")
         self._state_index = self.DeclareContinuousState(BasicVector(self._W0))
         self._S = self.DeclareVectorInputPort("S", self._l)
@@ -68,11 +79,7 @@ class RbfWeightAdaptation(LeafSystem):
         self.DeclareVectorOutputPort("Lw_state", 1, self._calc_Lw_state, prerequisites_of_calc=state_only)
 
     def _projected(self, context):
-        W = context.get_continuous_state_vector().CopyToVector()
-        Lw = W @ W / self._gain
-        if Lw > self._Wm:
-            return W * np.sqrt(self._Wm / Lw), self._Wm
-        return W, Lw
+        return onto_ball(context.get_continuous_state_vector().CopyToVector(), self._gain, self._Wm)
 
     def _calc_W(self, context, output):
         output.SetFromVector(self._projected(context)[0])
@@ -82,17 +89,11 @@ class RbfWeightAdaptation(LeafSystem):
         """``(gain, Wm)``: ``Lw = |W|^2 / gain <= Wm`` is the projection set (28)."""
         return self._gain, self._Wm
 
-    def boundary_excursion(self, context) -> float:
-        """``max(0, Lw(state) / Wm - 1)``."""
-        W = context.get_continuous_state_vector().CopyToVector()
-        return max(0.0, float(W @ W) / self._gain / self._Wm - 1.0)
-
     def weights(self, context) -> np.ndarray:
         return context.get_continuous_state_vector().CopyToVector().reshape(self._l, self._n)
 
     def _calc_Lw_state(self, context, output):
-        W = context.get_continuous_state_vector().CopyToVector()
-        output.SetAtIndex(0, W @ W / self._gain)
+        output.SetAtIndex(0, weight_norm(context.get_continuous_state_vector().CopyToVector(), self._gain))
 
     def _calc_Lw(self, context, output):
         output.SetAtIndex(0, self._projected(context)[1])

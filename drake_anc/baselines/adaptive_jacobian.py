@@ -90,8 +90,8 @@ from .. import puma560
 from ..dynamics_regressor import _cross, puma560_regressor
 from ..estimator import KinematicParameterEstimator, project_to_box
 from ..quaternion import orientation_error, rotation_from_wxyz, skew
+from ..trajectory import REFERENCE_LAYOUT
 
-_TRAJECTORY = (("pd", 3), ("pd_dot", 3), ("pd_ddot", 3), ("qd", 4), ("wd", 3), ("wd_dot", 3))
 
 
 def jacobian_rate(kinematics, theta, thd, phi, phi_dot, frames=None) -> np.ndarray:
@@ -179,7 +179,7 @@ class AdaptiveJacobianController(LeafSystem):
         self._p = self.DeclareVectorInputPort("p", 3)
         self._q = self.DeclareVectorInputPort("q", 4)
         self._phi_hat = self.DeclareVectorInputPort("phi_hat", m)
-        self._traj = {name: self.DeclareVectorInputPort(name, size) for name, size in _TRAJECTORY}
+        self._traj = {name: self.DeclareVectorInputPort(name, size) for name, size in REFERENCE_LAYOUT}
         # Continuous state [theta_d_hat (L); p_f (3), the filter of the measured p].
         self._L = L
         self._xc = self.DeclareContinuousState(BasicVector(np.concatenate([theta_d0, np.zeros(3)])))
@@ -274,7 +274,7 @@ class AdaptiveJacobianController(LeafSystem):
         value.set_value(self.compute(
             self._state.Eval(context), self._p.Eval(context), self._q.Eval(context),
             self._phi_hat.Eval(context), xc[:self._L], xc[self._L:],
-            *(t[name].Eval(context) for name, _ in _TRAJECTORY)))
+            *(t[name].Eval(context) for name, _ in REFERENCE_LAYOUT)))
 
     def _calc_theta_d_hat(self, context, output):
         output.SetFromVector(context.get_continuous_state_vector().CopyToVector()[:self._L])

@@ -9,8 +9,8 @@ from pydrake.systems.framework import LeafSystem
 from .. import puma560
 from ..joint_forces import coulomb_friction
 from ..quaternion import orientation_error, rotation_from_wxyz
+from ..trajectory import REFERENCE_LAYOUT
 
-_TRAJECTORY = (("pd", 3), ("pd_dot", 3), ("pd_ddot", 3), ("qd", 4), ("wd", 3), ("wd_dot", 3))
 
 
 def controller_model() -> MultibodyPlant:
@@ -52,7 +52,7 @@ class TaskSpaceComputedTorque(LeafSystem):
         self._state = self.DeclareVectorInputPort("plant_state", 2 * n)
         self._p = self.DeclareVectorInputPort("p", 3)
         self._q = self.DeclareVectorInputPort("q", 4)
-        self._traj = {name: self.DeclareVectorInputPort(name, size) for name, size in _TRAJECTORY}
+        self._traj = {name: self.DeclareVectorInputPort(name, size) for name, size in REFERENCE_LAYOUT}
         self.DeclareVectorOutputPort("tau", n, self._calc_tau,
                                      prerequisites_of_calc={self.all_input_ports_ticket()})
 
