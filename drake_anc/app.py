@@ -238,7 +238,7 @@ def _run(args, scenario, folder: Path) -> int:
         "integrator_steps": result.integrator_steps,
         "integrator": result.extras,
         **summary_metrics(logs, puma560.PHI, scenario.network.weight_bound,
-                          scenario.controller.max_condition_number),
+                          scenario.controller.max_condition_number, scenario=scenario),
         "versions": package_versions(),
         "artifacts": sorted(p.name for p in folder.iterdir()) + ["summary.json"],
     }

@@ -41,7 +41,7 @@ from .profiling import profile_systems
 from .rbf_basis import RbfBasis
 from .reference_loop import ReferenceLoop, simulate_reference
 from .run import simulate_closed_loop
-from .sampled_controller import SampledAdaptiveNnController
+from .sampled_controller import SampledAdaptiveNnController, sampling_report
 from .scenario import load_scenario
 from .weight_adaptation import RbfWeightAdaptation
 
@@ -471,10 +471,14 @@ def bench_sampled(cfg: BenchmarkConfig, continuous_logs, baseline_wall, log=prin
             log(f"  sampled {label} run {i + 1}/{cfg.repeats}: {r.wall_time:.2f} s wall")
         ep = np.linalg.norm(logs["pd"] - logs["p"], axis=1)
         k = min(len(ep), len(ep_cont))
+        c = scenario.controller
+        rule = sampling_report(scenario, 1.0 / c.sample_rate_hz, rate_aware=c.rate_aware_robust_term)
         wall = _median(walls)
         t, tau = logs["t"], logs["tau"]
         ripple = float(tau[t > t[-1] / 2, 3:].std(axis=0).max())  # chatter shows on the wrist
         rows.append({"case": label, "wall_s_per_sim_s": wall, "realtime_factor": 1.0 / wall,
+                     "h_lambda": rule.h_lambda, "robust_slope_Nm_s_per_rad": rule.robust_slope,
+                     "effective_epsilon": rule.effective_epsilon,
                      "wrist_torque_ripple_Nm": ripple,
                      "ratio_to_baseline": wall / baseline_wall,
                      "position_error_rms_m": float(np.sqrt(np.mean(ep ** 2))),
@@ -598,10 +602,12 @@ def markdown(results: dict) -> str:
          f"{'matched' if b['matched_within_tolerance'] else 'NOT matched: finest step tried'}; tried {search}) | |"),
         *[(f"| sampled controller, {r['case']}, zero-order hold: wall s per simulated s "
            f"(position error RMS over the run vs continuous; max difference; wrist torque ripple, "
-           f"std over the second half) "
+           f"std over the second half; h lambda_max, robust slope, eps1 used) "
            f"| {r['wall_s_per_sim_s']:.3f} (real-time factor {r['realtime_factor']:.2f}; "
            f"{r['position_error_rms_m'] * 1e3:.3f} mm vs {r['continuous_position_error_rms_m'] * 1e3:.3f} mm; "
-           f"{r['max_position_error_difference_m'] * 1e3:.3f} mm; {r['wrist_torque_ripple_Nm']:.3g} N m) "
+           f"{r['max_position_error_difference_m'] * 1e3:.3f} mm; {r['wrist_torque_ripple_Nm']:.3g} N m; "
+           f"{r['h_lambda']:.2f}, {r['robust_slope_Nm_s_per_rad']:.0f} N m s/rad, "
+           f"{r['effective_epsilon']:.3g}) "
            f"| {b['wall_s_per_sim_s']:.3f} "
            f"| {r['ratio_to_baseline']:.2f} |") for r in results["sampled_controller"]["rows"]],
         (f"| controller update latency, median / p99 (us) | {lat['drake']['median_us']:.0f} / {lat['drake']['p99_us']:.0f} "

@@ -85,7 +85,45 @@ def position_gain_eigenvalues(theta, phi_hat, true_phi):
     return sorted(float(x) for x in np.linalg.eigvals(G[:3, :3]).real)
 
 
-def summary_metrics(logs, true_phi, weight_bound, max_condition_number) -> dict:
+def jacobian_report(logs, max_condition_number) -> dict:
+    """``cond(Lambda J_hat)`` over the run: its largest value and when, and how
+    long the damped inverse (E14, above ``max_condition_number``) was engaged."""
+    t, cond = logs["t"], logs["jacobian_condition"][:, 0]
+    damped = cond > max_condition_number
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    return {
+        "max_condition_number": float(cond.max()),
+        "time_of_max_s": float(t[np.argmax(cond)]),
+        "damped_inverse_limit": float(max_condition_number),
+        "logged_samples_damped": int(damped.sum()),
+        "damped_time_s": float(damped.sum() * dt),
+        "first_damped_s": float(t[damped][0]) if damped.any() else None,
+    }
+
+
+def bound_35_report(logs, scenario, after=5.0) -> dict:
+    """The ultimate bound (35), ``|e| <= sqrt(eps1 / lambda_min(K))`` with
+    ``e = (ep, ev, e2)`` and ``K`` the gains ``Kp, Kv, K1``, against the
+    largest ``|e|`` measured after ``after`` seconds."""
+    c = scenario.controller
+    lam = min(min(c.Kp), min(c.Kv), min(c.K1))
+    m = window_mask(logs["t"], after)
+    e = np.hstack([logs["e1"], logs["e2"]])[m]
+    measured = float(np.linalg.norm(e, axis=1).max()) if e.size else None
+    bound = float(np.sqrt(c.robust_epsilon / lam))
+    return {"bound": bound, "max_error_norm_after_s": after, "max_error_norm": measured,
+            "bound_over_measured": bound / measured if measured else None}
+
+
+def reference_report(logs) -> dict:
+    """Peak speed of the desired path, from the logged ``pd``."""
+    t, pd = logs["t"], logs["pd"]
+    if t.size < 2:
+        return {"peak_speed_m_s": None}
+    return {"peak_speed_m_s": float(np.linalg.norm(np.gradient(pd, t, axis=0), axis=1).max())}
+
+
+def summary_metrics(logs, true_phi, weight_bound, max_condition_number, scenario=None) -> dict:
     """Everything ``summary.json`` reports about a run's signals; sections a
     controller does not have (no ``phi_hat``, no network) are None."""
     tau = logs["tau"]
@@ -100,6 +138,10 @@ def summary_metrics(logs, true_phi, weight_bound, max_condition_number) -> dict:
                                             if np.any(t > 5.0) else None),
         },
         "joint_range": joint_range_report(logs),
+        "reference": reference_report(logs),
+        "bound_35": (bound_35_report(logs, scenario)  # the paper's controller's bound
+                     if scenario is not None and scenario.controller.kind == "adaptive_nn"
+                     and {"e1", "e2"} <= set(logs) else None),
         "kinematic_estimate": None,
         "network": None,
         "jacobian": None,
@@ -122,10 +164,5 @@ def summary_metrics(logs, true_phi, weight_bound, max_condition_number) -> dict:
         out["network"] = {"max_Lw": float(Lw.max()), "weight_bound_Wm": float(weight_bound),
                           "final_Lw": float(Lw[-1])}
     if "jacobian_condition" in logs:
-        cond = logs["jacobian_condition"][:, 0]
-        out["jacobian"] = {
-            "max_condition_number": float(cond.max()),
-            "damped_inverse_limit": float(max_condition_number),
-            "logged_samples_damped": int(np.sum(cond > max_condition_number)),
-        }
+        out["jacobian"] = jacobian_report(logs, max_condition_number)
     return out

@@ -55,7 +55,8 @@ class SamplingReport:
     def message(self) -> str:
         return (f"sampled at {1 / self.period:g} Hz: h * lambda_max(M^-1 (K1 + 2 ku dM1^2/eps1)) = "
                 f"{self.period:g} s * {self.max_eigenvalue:.4g} 1/s = {self.h_lambda:.3g} "
-                f"(robust slope {self.robust_slope:.4g} N m s/rad); below 1 the held loop is smooth, "
+                f"(robust slope {self.robust_slope:.4g} N m s/rad, eps1 {self.effective_epsilon:.3g}); "
+                f"below 1 the held loop is smooth, "
                 f"1 to 2 it oscillates, above 2 it is unstable and the robust term chatters")
 
 

@@ -278,7 +278,7 @@ def run_one(scenario_yaml: str, point: dict, steady_after: float, runs_dir: str)
     """One run on a worker: simulate, reduce to metrics, write runs/<id>.json."""
     import time
 
-    from .metrics import orientation_error_angle, task_errors
+    from .metrics import jacobian_report, orientation_error_angle, task_errors
     from .run import simulate
 
     scenario = load_scenario(data=scenario_yaml)
@@ -314,6 +314,10 @@ def run_one(scenario_yaml: str, point: dict, steady_after: float, runs_dir: str)
         "initial_phi_error": (float(np.linalg.norm(logs["phi_hat"][0] - puma560.PHI))
                               if len(t) and "phi_hat" in logs else None),
         "max_Lw": float(logs["Lw"].max()) if len(t) and "Lw" in logs else None,
+        **({f"jacobian_{k}": v for k, v in jacobian_report(logs, scenario.controller.max_condition_number).items()
+            if k in ("max_condition_number", "damped_time_s", "first_damped_s")}
+           if len(t) and "jacobian_condition" in logs else {}),
+        "min_phi_hat": (logs["phi_hat"].min(axis=0).tolist() if len(t) and "phi_hat" in logs else None),
         "wall_time_s": time.perf_counter() - start,
         "scenario_yaml": scenario_yaml,
     }
