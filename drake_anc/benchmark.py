@@ -43,6 +43,7 @@ from .reference_loop import ReferenceLoop, simulate_reference
 from .run import simulate_closed_loop
 from .sampled_controller import SampledAdaptiveNnController, sampling_report
 from .scenario import load_scenario
+from .sweep import atomic_write_text
 from .weight_adaptation import RbfWeightAdaptation
 
 #: Row left for the fixed-rate controller (another part of issue 4).
@@ -688,24 +689,10 @@ def markdown(results: dict) -> str:
     return "\n".join(lines)
 
 
-def write_atomic(path: Path, text: str) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def write_results(results: dict, out_dir: Path) -> tuple[Path, Path]:
     out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
     md, js = out_dir / "results.md", out_dir / "results.json"
-    write_atomic(js, json.dumps(results, indent=2, default=float) + "\n")
-    write_atomic(md, markdown(results))
+    atomic_write_text(js, json.dumps(results, indent=2, default=float) + "\n")
+    atomic_write_text(md, markdown(results))
     return md, js

@@ -11,8 +11,7 @@ import csv
 import sys
 from pathlib import Path
 
-import numpy as np
-
+from .metrics import bound_35
 from .scenario import load_scenario
 from .sweep import atomic_write_text
 
@@ -27,7 +26,7 @@ def load_points(results_csv: Path):
         lam = min(min(c.K1), min(c.Kp), min(c.Kv))
         points.append({
             "K1": c.K1[0], "Kp": c.Kp[0], "Kv": c.Kv[0], "eps1": c.robust_epsilon, "lambda_min": lam,
-            "bound_argument": float(np.sqrt(c.robust_epsilon / lam)),
+            "bound_argument": bound_35(c),
             "diverged": r["diverged"] == "True",
             "position_rms_m": float(r["steady_position_rms_m"]) if r["steady_position_rms_m"] else None,
             "orientation_rms_deg": float(r["steady_orientation_rms_deg"]) if r["steady_orientation_rms_deg"] else None,

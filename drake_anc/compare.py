@@ -149,11 +149,8 @@ def main(argv=None) -> int:
     if pending:
         from .sweep_app import _run_on_dask
 
-        class _Study:  # what _run_on_dask needs of a study
-            steady_after = STEADY_AFTER
-
         try:
-            errors = _run_on_dask(args, _Study, pending, runs_dir)
+            errors = _run_on_dask(args, STEADY_AFTER, pending, runs_dir)
         except KeyboardInterrupt:
             print("\ninterrupted: finished runs are kept; rerun to resume", file=sys.stderr)
             return 130

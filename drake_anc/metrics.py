@@ -22,12 +22,17 @@ def window_mask(t, t_start):
     return t > t_start if t_start > 0 else np.ones_like(t, dtype=bool)
 
 
+def position_errors(logs):
+    """``ep = pd - p`` (E1) from the logged measurement and reference."""
+    return logs["pd"] - logs["p"]
+
+
 def task_errors(logs):
     """``ep = pd - p`` and ``eq = quat(Rd^T R)`` (``eo >= 0``) from the logged
     measurements and references alone, so every controller is judged by the
     same numbers whatever it computes inside."""
     from .quaternion import orientation_error, rotation_from_wxyz
-    ep = logs["pd"] - logs["p"]
+    ep = position_errors(logs)
     eq = np.array([orientation_error(rotation_from_wxyz(qd), rotation_from_wxyz(q))
                    for qd, q in zip(logs["qd"], logs["q"])]).reshape(-1, 4)
     return ep, eq
@@ -101,16 +106,20 @@ def jacobian_report(logs, max_condition_number) -> dict:
     }
 
 
+def bound_35(controller) -> float:
+    """``sqrt(eps1 / lambda_min(K))`` of (35), ``K`` the gains ``Kp, Kv, K1``."""
+    c = controller
+    return float(np.sqrt(c.robust_epsilon / min(min(c.Kp), min(c.Kv), min(c.K1))))
+
+
 def bound_35_report(logs, scenario, after=5.0) -> dict:
     """The ultimate bound (35), ``|e| <= sqrt(eps1 / lambda_min(K))`` with
     ``e = (ep, ev, e2)`` and ``K`` the gains ``Kp, Kv, K1``, against the
     largest ``|e|`` measured after ``after`` seconds."""
-    c = scenario.controller
-    lam = min(min(c.Kp), min(c.Kv), min(c.K1))
     m = window_mask(logs["t"], after)
     e = np.hstack([logs["e1"], logs["e2"]])[m]
     measured = float(np.linalg.norm(e, axis=1).max()) if e.size else None
-    bound = float(np.sqrt(c.robust_epsilon / lam))
+    bound = bound_35(scenario.controller)
     return {"bound": bound, "max_error_norm_after_s": after, "max_error_norm": measured,
             "bound_over_measured": bound / measured if measured else None}
 

@@ -8,7 +8,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .metrics import orientation_error_angle, task_errors  # noqa: E402
+from .metrics import orientation_error_angle, position_errors, task_errors  # noqa: E402
 
 FIGURES = {
     "fig1_path.png": "3-D path of the end-effector, desired vs actual",
@@ -40,7 +40,7 @@ def fig1_path(logs, title=""):
 
 
 def fig2_position_errors(logs, divergence=None):
-    t, ep = logs["t"], task_errors(logs)[0]
+    t, ep = logs["t"], position_errors(logs)
     fig, axes = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
     for i, lab in enumerate("xyz"):
         axes[0].plot(t, ep[:, i], label=f"$e_{{p,{lab}}}$")

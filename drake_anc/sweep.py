@@ -88,6 +88,8 @@ class Study:
     seed: int = 0
     vary: Dict[str, tuple] = field(default_factory=dict)
     source: dict = field(default_factory=dict)
+    #: (point, resolved scenario) of every run, made and validated by load_study.
+    runs: List[tuple] = field(default_factory=list)
 
 
 _STUDY_KEYS = {"name", "base_scenario", "overrides", "steady_after", "success_position_rms",
@@ -169,8 +171,7 @@ def load_study(path) -> Study:
     if not study.grid and not study.samples:
         raise StudyError("a study needs a grid, a monte_carlo section, or both")
     # Every run must be a valid scenario: fail now, not in a worker.
-    for point in points(study):
-        make_scenario(study, point)
+    study.runs = [(point, make_scenario(study, point)) for point in points(study)]
     return study
 
 

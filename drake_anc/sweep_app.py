@@ -15,7 +15,7 @@ import os
 import sys
 from pathlib import Path
 
-from .sweep import (StudyError, atomic_write_text, finished_runs, load_study, make_scenario, points,
+from .sweep import (StudyError, atomic_write_text, finished_runs, load_study,
                     run_id, run_one, success, write_plots, write_table)
 from .scenario import dump_scenario
 
@@ -50,8 +50,8 @@ def main(argv=None) -> int:
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     jobs = []
-    for point in points(study):
-        text = dump_scenario(make_scenario(study, point))
+    for point, scenario in study.runs:
+        text = dump_scenario(scenario)
         jobs.append((run_id(text), text, point))
     done = finished_runs(runs_dir)
     pending = [j for j in jobs if j[0] not in done]
@@ -64,7 +64,7 @@ def main(argv=None) -> int:
     errors = {}
     if pending:
         try:
-            errors = _run_on_dask(args, study, pending, runs_dir)
+            errors = _run_on_dask(args, study.steady_after, pending, runs_dir)
         except KeyboardInterrupt:
             kept = len(finished_runs(runs_dir))
             print(f"\ninterrupted: {kept} finished runs are kept in {runs_dir}; "
@@ -85,7 +85,7 @@ def main(argv=None) -> int:
     return 0
 
 
-def _run_on_dask(args, study, pending, runs_dir):
+def _run_on_dask(args, steady_after, pending, runs_dir):
     from dask.distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -101,7 +101,7 @@ def _run_on_dask(args, study, pending, runs_dir):
         bar = tqdm(total=len(pending), unit="run", mininterval=0.5 if sys.stderr.isatty() else 5.0)
     errors = {}
     try:
-        futures = {client.submit(run_one, text, point, study.steady_after, str(runs_dir), key=f"run-{rid}",
+        futures = {client.submit(run_one, text, point, steady_after, str(runs_dir), key=f"run-{rid}",
                                  pure=False): rid for rid, text, point in pending}
         for future in as_completed(futures):
             rid = futures[future]
