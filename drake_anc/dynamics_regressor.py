@@ -297,13 +297,10 @@ def symbolic_plant():
     """The PUMA's ``MultibodyPlant_[Expression]`` and a context whose inertial
     parameters, rotor inertias and uncertain lengths are symbolic Variables."""
     from pydrake.math import RigidTransform_, RotationMatrix_
-    from pydrake.multibody.plant import MultibodyPlant
     from pydrake.multibody.tree import SpatialInertia_, UnitInertia_
     from pydrake.symbolic import Expression, Variable
 
-    plant = MultibodyPlant(0.0)
-    puma560.add_puma560(plant)
-    plant.Finalize()
+    plant = puma560.make_plant()
     sp = plant.ToSymbolic()
     ctx = sp.CreateDefaultContext()
     var = {}
@@ -492,11 +489,8 @@ class DynamicsRegressor:
         (default: the plant's own, read from its joint frames) -- from its
         defaults, or from ``context`` if given.  ``plant=None`` is the nominal
         PUMA 560 (no payload)."""
-        from pydrake.multibody.plant import MultibodyPlant
         if plant is None:
-            plant = MultibodyPlant(0.0)
-            puma560.add_puma560(plant)
-            plant.Finalize()
+            plant = puma560.make_plant()
         env = physical_values(plant, phi, context)
         var = self.derivation.variables
         alpha = np.array([p.Evaluate({var[k]: val for k, val in env.items()}) for p in self.lumped])

@@ -420,6 +420,18 @@ def add_puma560(plant, phi=None, *, joint_limits: bool = True):
     return model
 
 
+def make_plant(phi=None):
+    """A finalized continuous-time MultibodyPlant holding only the PUMA 560
+    (``phi`` as in :func:`add_puma560`): the nominal model controllers and
+    checks use next to the simulated one."""
+    from pydrake.multibody.plant import MultibodyPlant
+
+    plant = MultibodyPlant(0.0)
+    add_puma560(plant, phi=phi)
+    plant.Finalize()
+    return plant
+
+
 def write_urdf(path: Path | None = None) -> Path:
     """Write ``urdf_text()`` to the committed location (or ``path``)."""
     path = urdf_path() if path is None else Path(path)

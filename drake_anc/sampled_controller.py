@@ -62,8 +62,7 @@ class SamplingReport:
 
 def inertia_at(theta) -> np.ndarray:
     """The nominal model's joint-space inertia (what a controller designer has)."""
-    from .baselines.computed_torque import controller_model
-    model = controller_model()
+    model = puma560.make_plant()
     context = model.CreateDefaultContext()
     model.SetPositions(context, np.asarray(theta, dtype=float))
     return model.CalcMassMatrix(context)

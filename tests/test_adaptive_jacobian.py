@@ -12,7 +12,6 @@ import time
 import numpy as np
 import pytest
 from pydrake.math import RollPitchYaw, RotationMatrix
-from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import MultibodyForces, SpatialInertia
 from pydrake.symbolic import Expression, Polynomial
 
@@ -20,7 +19,7 @@ from drake_anc import puma560
 from drake_anc.baselines.adaptive_jacobian import (AdaptiveJacobianController, add_adaptive_jacobian_controller,
                                                    jacobian_rate)
 from drake_anc.dynamics_regressor import puma560_regressor, symbolic_plant, symbolic_slotine_li
-from drake_anc.estimator import project_to_box
+from drake_anc.estimator import KinematicParameterEstimator, project_to_box
 from drake_anc.kinematics import DhKinematics
 from drake_anc.metrics import tracking_metrics
 from drake_anc.quaternion import orientation_error, quaternion_from_rotation, rotation_from_wxyz, skew
@@ -37,11 +36,7 @@ def Y():
     return puma560_regressor()
 
 
-def make_plant(phi=None):
-    plant = MultibodyPlant(0.0)
-    puma560.add_puma560(plant, phi=phi)
-    plant.Finalize()
-    return plant
+make_plant = puma560.make_plant
 
 
 def random_states(seed, n=10):
@@ -217,10 +212,19 @@ GAINS = dict(alpha=[2.0, 3.0, 1.5], Kp=[200.0, 150.0, 100.0], Kv=[20.0, 30.0, 10
 TAU_F = 0.002
 
 
+def gains_and_estimator(**kw):
+    """GAINS (with kw) as the controller's arguments: the box and L_k go to its estimator."""
+    g = {**GAINS, **kw}
+    lower, upper, L_k = g.pop("lower"), g.pop("upper"), g.pop("L_k")
+    adapt = g.pop("adapt_kinematics", True)
+    g["estimator"] = KinematicParameterEstimator([0.1] * 4, lower, upper, L_k, adapt)
+    return g
+
+
 def make_controller(Y, theta_d0=None, **kw):
     return AdaptiveJacobianController(puma560.kinematics(), Y, theta_d0=(
         np.zeros(Y.num_parameters) if theta_d0 is None else theta_d0), velocity_filter_time_constant=TAU_F,
-        **{**GAINS, **kw})
+        **gains_and_estimator(**kw))
 
 
 def test_torque_and_adaptation_are_the_law_at_fixed_inputs(Y):
@@ -373,7 +377,7 @@ def test_lyapunov_derivative_is_the_one_of_the_proof(Y, task_velocity):
 def test_misconfigured_controllers_are_refused(Y):
     five = DhKinematics(puma560.ALPHA[:5], puma560.A[:5], puma560.D[:5], ("a2", "a3", "d3", "d4"))
     with pytest.raises(ValueError, match="6-joint arm"):
-        AdaptiveJacobianController(five, Y, theta_d0=np.zeros(Y.num_parameters), **GAINS)
+        AdaptiveJacobianController(five, Y, theta_d0=np.zeros(Y.num_parameters), **gains_and_estimator())
     with pytest.raises(ValueError, match="theta_d0 must have"):
         make_controller(Y, theta_d0=np.zeros(3))
     with pytest.raises(ValueError, match="task_velocity"):

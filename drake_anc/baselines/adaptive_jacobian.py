@@ -88,7 +88,7 @@ from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem, Valu
 
 from .. import puma560
 from ..dynamics_regressor import _cross, puma560_regressor
-from ..estimator import KinematicParameterEstimator, project_to_box
+from ..estimator import KinematicParameterEstimator
 from ..quaternion import orientation_error, rotation_from_wxyz, skew
 from ..trajectory import REFERENCE_LAYOUT
 
@@ -140,14 +140,13 @@ class AdaptiveJacobianController(LeafSystem):
         kinematics: the controller's ``DhKinematics`` (evaluated at ``phi_hat``).
         regressor: a ``DynamicsRegressor`` (``Y_d``).
         theta_d0: ``theta_d_hat(0)``.
-        lower, upper, L_k, adapt_kinematics: the estimator's box, gain and
-            switch, to recompute its projected rate for ``J_hat_dot``.
+        estimator: the ``KinematicParameterEstimator`` that integrates
+            ``phi_hat``; its (projected) rate is needed for ``J_hat_dot``.
         task_velocity, velocity_filter_time_constant: see the module docstring.
     """
 
     def __init__(self, kinematics, regressor, *, alpha, Kp, Kv, orientation_alpha, orientation_Kp,
-                 orientation_Kv, K, L_d, theta_d0, lower, upper, L_k, adapt_kinematics=True,
-                 max_condition_number=1e3, task_velocity="filtered", velocity_filter_time_constant=0.002):
+                 orientation_Kv, K, L_d, theta_d0, estimator, max_condition_number=1e3, task_velocity="filtered", velocity_filter_time_constant=0.002):
         super().__init__()
         n = kinematics.n
         if n != 6:
@@ -159,8 +158,7 @@ class AdaptiveJacobianController(LeafSystem):
         self._alpha, self._Kp, self._Kv = f(alpha), f(Kp), f(Kv)
         self._alpha_o, self._Kp_o, self._Kv_o = float(orientation_alpha), float(orientation_Kp), float(orientation_Kv)
         self._K, self._L_d = f(K), float(L_d)
-        self._lower, self._upper, self._L_k = f(lower), f(upper), f(L_k)
-        self._adapt = bool(adapt_kinematics)
+        self._estimator = estimator
         self._max_cond = float(max_condition_number)
         self._weight = self._Kp + self._alpha * self._Kv  # (Kp + alpha Kv)
         if task_velocity not in ("filtered", "estimated"):
@@ -244,8 +242,7 @@ class AdaptiveJacobianController(LeafSystem):
         qr_dot = inv(xr_dot)
         s = thd - qr_dot
         kinematic_term = kin.position_regressor(theta, thd, fr).T @ (self._weight * dx)
-        phi_dot = (project_to_box(phi_hat, self._L_k * kinematic_term, self._lower, self._upper)
-                   if self._adapt else np.zeros_like(phi_hat))
+        phi_dot = self._estimator.rate(phi_hat, kinematic_term)
         ev_dot = 0.5 * (eo * np.eye(3) - skew(ev)) @ (Rd.T @ dw)
         e_o_dot = skew(wd) @ e_o + Rd @ ev_dot
         p_dot = self.measured_velocity(p, p_f, v_task[:3])
@@ -313,7 +310,7 @@ def add_adaptive_jacobian_controller(plug):
         kin, Y, alpha=cfg.alpha, Kp=cfg.Kp, Kv=cfg.Kv, orientation_alpha=cfg.orientation_alpha,
         orientation_Kp=cfg.orientation_Kp, orientation_Kv=cfg.orientation_Kv, K=cfg.K, L_d=cfg.L_d,
         theta_d0=initial_dynamic_parameters(Y, k.initial_estimate, cfg.initial_dynamics_scale),
-        lower=k.lower, upper=k.upper, L_k=cfg.L_k, adapt_kinematics=k.adapt,
+        estimator=estimator,
         max_condition_number=s.controller.max_condition_number, task_velocity=cfg.task_velocity,
         velocity_filter_time_constant=cfg.velocity_filter_time_constant))
     connect = builder.Connect

@@ -16,10 +16,7 @@ from ..trajectory import REFERENCE_LAYOUT
 def controller_model() -> MultibodyPlant:
     """The controller's own plant: the nominal PUMA 560 (true kinematics and
     rigid-body dynamics, rotor inertia and viscous damping; no payload)."""
-    model = MultibodyPlant(0.0)
-    puma560.add_puma560(model)
-    model.Finalize()
-    return model
+    return puma560.make_plant()
 
 
 class TaskSpaceComputedTorque(LeafSystem):
