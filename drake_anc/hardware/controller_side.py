@@ -84,7 +84,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from .. import scenario as sc
 from ..closed_loop import add_controller
-from ..controller.trajectory import trajectory_from_config
+from ..controller.trajectory import TaskSpaceTrajectory
 from ..resolution import ResolvedScenario, resolve, sampling_rule
 from ..station import make_station
 from .checkpoint import CheckpointWriter, check_matches, load_checkpoint, scenario_digest
@@ -93,7 +93,7 @@ from .errors import SetupError
 from .messages import Channels, encode_command, on_grid, sample_index
 from .relatch import RelatchedReference
 from .start_checks import (StatusSpacing, check_first_status, check_fresh_start, check_resume, off_grid_message,
-                           pose_to_transform)
+                           transform_to_pose)
 from .status_pairing import StatusPairing
 from .telemetry import ControllerTelemetry
 
@@ -144,15 +144,16 @@ def fixed_rate_scenario(scenario, period):
     return s, note
 
 
-def build_controller_diagram(resolved: ResolvedScenario, start_pose=None, relatch: Optional[float] = None):
+def build_controller_diagram(resolved: ResolvedScenario, relatch: Optional[float] = None):
     """The scenario's controller (``closed_loop.add_controller``, unchanged)
     wired to the hardware station (``make_station(..., hardware=True)``).
 
     Args:
-        resolved: the scenario the loop runs, resolved.
-        start_pose: ``[p; q_wxyz]`` the trajectory starts from (a path
-            relative to the start: the first measured pose); None: the
-            path is absolute).
+        resolved: the scenario the loop runs, resolved.  A path relative
+            to the start begins at the first measured pose, as in the
+            closed loop: ``resolved.path`` (made relative to the model's
+            start pose ``X_WE_start``) served relative to the pose the
+            trajectory latches at initialization.
         relatch: if given, the trajectory goes through a
             :class:`~.relatch.RelatchedReference` (``relatched_reference``)
             of this blend time (s), which the controller side can move onto
@@ -164,9 +165,11 @@ def build_controller_diagram(resolved: ResolvedScenario, start_pose=None, relatc
     """
     builder = DiagramBuilder()
     proxy = builder.AddNamedSystem("station", make_station(resolved, hardware=True))
-    X0 = pose_to_transform(start_pose) if start_pose is not None else None
-    trajectory = trajectory_from_config(resolved.scenario.trajectory, start_pose=X0)
-    builder.AddNamedSystem("trajectory", trajectory)
+    relative = bool(resolved.path.description.get("relative_to_start"))
+    trajectory = builder.AddNamedSystem(
+        "trajectory", TaskSpaceTrajectory.from_path(resolved.path, resolved.X_WE_start if relative else None))
+    if relative:
+        builder.Connect(proxy.GetOutputPort("measured_pose"), trajectory.GetInputPort("measured_pose"))
     if relatch is not None:
         moved = builder.AddNamedSystem("relatched_reference", RelatchedReference(relatch))
         builder.Connect(trajectory.GetOutputPort("reference"), moved.GetInputPort("path_reference"))
@@ -232,8 +235,7 @@ class ControllerNode:
         self.alive = True
         self.records = ControllerTelemetry()
         self.checkpoints = CheckpointWriter(cfg.checkpoint, cfg.checkpoint_every, cfg.fsync)
-        self.step: Optional[ControllerStep] = None  # built at construction or from the first measured pose
-        self.start_pose = None  # the pose the trajectory was built from (None: the model's)
+        self.step: Optional[ControllerStep] = None  # built at construction
         self.k_last = None  # the sample index of the last status answered
         self.k_origin = None  # the sample index of task time 0
         self.last_command = None  # the payload of the last command, republished for a duplicate status
@@ -248,11 +250,7 @@ class ControllerNode:
         if cfg.checkpoint and Path(cfg.checkpoint).exists() and not cfg.fresh:
             self.resume = check_matches(load_checkpoint(cfg.checkpoint), cfg.checkpoint, self.digest, self.period,
                                         self.robot.n)
-        if self.resume is not None:
-            start_pose = self.resume["start_pose"]
-            self._build(start_pose if start_pose.size else None)
-        elif not getattr(scenario.trajectory, "relative_to_start", False):
-            self._build(None)
+        self._build()  # and warmed up: the first status's update costs what the others do
         self._subscribe()
 
     def _prepare(self, scenario):
@@ -271,11 +269,10 @@ class ControllerNode:
         """The counters (``telemetry.CONTROLLER_COUNTERS``)."""
         return self.records.counts
 
-    def _build(self, start_pose):
-        diagram = build_controller_diagram(self.resolved, start_pose, relatch=self.relatch_reference)
-        self.start_pose = None if start_pose is None else np.asarray(start_pose, dtype=float)
+    def _build(self):
+        diagram = build_controller_diagram(self.resolved, relatch=self.relatch_reference)
         self.step = ControllerStep(diagram, self.period, self.scenario.simulator, self.robot.initial_positions,
-                                   warm_pose=self.start_pose)
+                                   warm_pose=transform_to_pose(self.resolved.X_WE_start))
         if self.resume is not None:
             self.step.restore(self.resume, self.config.checkpoint)
 
@@ -288,7 +285,6 @@ class ControllerNode:
     def checkpoint_data(self, status, pose) -> dict:
         data = {"scenario_digest": self.digest, "period": self.period, "num_joints": self.robot.n,
                 "utime": status.utime, "k": self.k_last, "k_origin": self.k_origin, "updates": self.counts["updates"],
-                "start_pose": self.start_pose if self.start_pose is not None else np.zeros(0),
                 "last_joint_state": status.joint_state, "last_pose": np.asarray(pose, dtype=float)}
         data.update(self.step.state_arrays())
         data.update(self.step.adaptive_states())
@@ -340,8 +336,6 @@ class ControllerNode:
                         int(self.resume["utime"]) * 1e-6)
         else:
             self.k_origin = k
-            if self.step is None:
-                self._build(pose)
         return True
 
     # ------------------------------------------------------------ the update

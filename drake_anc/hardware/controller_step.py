@@ -17,6 +17,11 @@ from .errors import CheckpointError, SetupError
 IDENTITY_POSE = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
 
 
+#: Samples the kernels are warmed up on before the first status
+#: (:meth:`ControllerStep._warm_up`).
+WARM_UP_SAMPLES = 20
+
+
 class ControllerStep:
     """The controller side's diagram (inputs ``joint_state``,
     ``measured_pose``; outputs ``command``, ``reference``) and its context.
@@ -38,6 +43,7 @@ class ControllerStep:
     def __init__(self, diagram, period: float, simulator_config, initial_positions, warm_pose=None):
         self.diagram = diagram
         self.period = float(period)
+        self._kept_start = None  # on a resume, the trajectory's latched states (restore)
         n = len(initial_positions)
         self._warm_up(np.concatenate([initial_positions, np.zeros(n)]),
                       IDENTITY_POSE if warm_pose is None else warm_pose)
@@ -66,16 +72,29 @@ class ControllerStep:
             self.context = context
 
     def _warm_up(self, joint_state, pose):
-        """Compiles (or loads) the kernels on a scratch context."""
+        """Compiles (or loads) the kernels on a scratch context: the
+        initialization events, then :data:`WARM_UP_SAMPLES` samples at the
+        loop's period, held still, a new pose stamp every eighth (a pose
+        predictor's branches for a new sample and a carried one), so that
+        the first status's update costs what any other does."""
         diagram = self.diagram
         scratch = diagram.CreateDefaultContext()
         diagram.GetInputPort("joint_state").FixValue(scratch, joint_state)
         diagram.GetInputPort("measured_pose").FixValue(scratch, pose)
-        if diagram.HasInputPort("pose_stamp"):
-            diagram.GetInputPort("pose_stamp").FixValue(scratch, np.zeros(1))
-        diagram.GetOutputPort("command").Eval(scratch)
-        if diagram.GetUniquePeriodicDiscreteUpdateAttribute() is not None:
-            diagram.EvalUniquePeriodicDiscreteUpdate(scratch)
+        stamp = (diagram.GetInputPort("pose_stamp").FixValue(scratch, np.zeros(1))
+                 if diagram.HasInputPort("pose_stamp") else None)
+        diagram.ExecuteInitializationEvents(scratch)
+        discrete = diagram.GetUniquePeriodicDiscreteUpdateAttribute() is not None
+        for i in range(WARM_UP_SAMPLES if discrete else 1):
+            scratch.SetTime(i * self.period)
+            if stamp is not None:
+                stamp.GetMutableData().get_mutable_value().SetFromVector([(i // 8) * 8 * self.period])
+            diagram.GetOutputPort("command").Eval(scratch)
+            if discrete:
+                update = diagram.EvalUniquePeriodicDiscreteUpdate(scratch)
+                values = [update.get_vector(g).CopyToVector() for g in range(update.num_groups())]
+                for g, value in enumerate(values):
+                    scratch.SetDiscreteState(g, value)
         if scratch.num_continuous_states():
             diagram.EvalTimeDerivatives(scratch)
 
@@ -110,6 +129,8 @@ class ControllerStep:
                 self.simulator.Initialize()
             else:
                 self.diagram.ExecuteInitializationEvents(self.context)
+            if self._kept_start is not None:  # a resume: the path keeps the start it latched
+                self._set_trajectory_states(self._kept_start)
 
     def command(self) -> np.ndarray:
         """The torque of this sample from this sample's inputs."""
@@ -158,11 +179,28 @@ class ControllerStep:
                 out[name] = system.GetOutputPort(port_name).Eval(system.GetMyContextFromRoot(self.context)).copy()
         return out
 
+    def _trajectory_context(self):
+        trajectory = self.diagram.GetSubsystemByName("trajectory")
+        return trajectory.GetMyMutableContextFromRoot(self.context)
+
+    def _trajectory_states(self):
+        ctx = self._trajectory_context()
+        return [ctx.get_discrete_state(i).get_value().copy() for i in range(ctx.num_discrete_state_groups())]
+
+    def _set_trajectory_states(self, states) -> None:
+        ctx = self._trajectory_context()
+        for i, value in enumerate(states):
+            ctx.SetDiscreteState(i, value)
+
     def state_arrays(self) -> Dict[str, np.ndarray]:
-        """Every state of the diagram (``xd_0``, ..., ``xc``), for a checkpoint."""
+        """Every state of the diagram (``xd_0``, ..., ``xc``), for a
+        checkpoint, and the trajectory's own (``trajectory_xd_0``, ...: the
+        start pose a relative path latched, which the first sample's
+        initialization would latch anew on a resume)."""
         ctx = self.context
         data = {f"xd_{i}": ctx.get_discrete_state(i).get_value().copy()
                 for i in range(ctx.num_discrete_state_groups())}
+        data.update({f"trajectory_xd_{i}": x for i, x in enumerate(self._trajectory_states())})
         if ctx.num_continuous_states():
             data["xc"] = ctx.get_continuous_state_vector().CopyToVector()
         return data
@@ -183,3 +221,11 @@ class ControllerStep:
             if "xc" not in data or data["xc"].size != ctx.num_continuous_states():
                 raise CheckpointError(f"{where}: continuous state missing or of another size")
             ctx.SetContinuousState(data["xc"])
+        kept = self._trajectory_states()
+        for i, x in enumerate(kept):
+            key = f"trajectory_xd_{i}"
+            if key not in data or data[key].size != x.size:
+                raise CheckpointError(f"{where}: the trajectory's latched start pose is missing (a checkpoint of an "
+                                      f"older drake_anc) or of another size; pass --fresh")
+            kept[i] = data[key]
+        self._kept_start = kept or None

@@ -162,7 +162,10 @@ class RobotClock:
 
     def __init__(self, window: float = 0.1):
         self.window = float(window)
-        self._recent: deque = deque()  # (arrival, r - arrival), arrivals in order
+        # (arrival, r - arrival) in arrival order, r - arrival decreasing: a
+        # status followed by a less delayed one never holds the maximum again
+        # (the sliding window's maximum in O(1) per status).
+        self._recent: deque = deque()
 
     @property
     def ready(self) -> bool:
@@ -170,7 +173,10 @@ class RobotClock:
 
     def update(self, robot_time: float, arrival: float) -> None:
         recent = self._recent
-        recent.append((float(arrival), float(robot_time) - float(arrival)))
+        d = float(robot_time) - float(arrival)
+        while recent and recent[-1][1] <= d:
+            recent.pop()
+        recent.append((float(arrival), d))
         while len(recent) > 1 and recent[0][0] < arrival - self.window:
             recent.popleft()
 
@@ -178,7 +184,7 @@ class RobotClock:
         """The robot's time at ``arrival`` (this process's clock)."""
         if not self._recent:
             raise RuntimeError("RobotClock: no status yet")
-        return float(arrival) + max(d for _, d in self._recent)
+        return float(arrival) + self._recent[0][1]
 
 
 # ---------------------------------------------------------------- the receive

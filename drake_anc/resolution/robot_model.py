@@ -132,11 +132,16 @@ class RobotModel:
 
     def start_pose(self):
         """The tool frame's pose in the world at the initial joint angles (the
-        true model: what the sensor measures at t = 0)."""
-        plant = self.make_plant()
-        context = plant.CreateDefaultContext()
-        plant.SetPositions(context, self.initial_positions)
-        return tool_pose(plant, context, self.end_effector_frame(plant), self.config.tool_offset)
+        true model: what the sensor measures at t = 0), computed once (a
+        controller's start-up checks ask for it at its first status)."""
+        X_WE = self.__dict__.get("_X_WE_start")
+        if X_WE is None:
+            plant = self.make_plant()
+            context = plant.CreateDefaultContext()
+            plant.SetPositions(context, self.initial_positions)
+            X_WE = tool_pose(plant, context, self.end_effector_frame(plant), self.config.tool_offset)
+            self.__dict__["_X_WE_start"] = X_WE  # not a field: a cache
+        return RigidTransform(X_WE)
 
     def mass_matrix(self, theta):
         plant = self.make_plant()

@@ -20,7 +20,7 @@ from franka_support import InProcess, panda_mocap
 
 from drake_anc.hardware import franka_driver as fd
 from drake_anc.hardware.franka_controller import (REST_H_LAMBDA, FrankaControllerConfig, FrankaControllerNode,
-                                                  RestCommand, decode_franka_status)
+                                                  RestCommand, RobotClock, decode_franka_status)
 from drake_anc.hardware.mocap import ClockAlignment
 from drake_anc.hardware.messages import encode_pose
 from drake_anc.hardware.start_checks import transform_to_pose
@@ -176,19 +176,24 @@ def test_a_checkpoint_is_on_the_robots_clock_and_resumed_from(scenario, tmp_path
     checkpoint (it restarted) is refused."""
     path = tmp_path / "franka.ckpt"
     rig = Injected(scenario, checkpoint=str(path), checkpoint_every=0)
-    rig.sample(MOCAP_EPOCH * 1e6, arrival=100.008)
+    start = rig.pose0 + np.r_[0.004, -0.003, 0.002, 0, 0, 0, 0]  # the path begins at the measured pose
+    rig.sample(MOCAP_EPOCH * 1e6, arrival=100.008, pose=start)
     for k in range(8, 30):
         rig.status(k, EPOCH + k * 1000 + 333, arrival=100.0 + k * H)
+    np.testing.assert_allclose(rig.node.step.state_arrays()["trajectory_xd_0"], start)
+    reference = rig.node.step.reference_position().copy()
     rig.node.finish()
     saved = np.load(path)
     assert int(saved["utime"]) == 29_000 and int(saved["wall_utime"]) == EPOCH + 29_333 and int(saved["k_origin"]) == 8
     phi = rig.node.adaptive_states()["phi_hat"]
     again = Injected(scenario, checkpoint=str(path))
     np.testing.assert_array_equal(again.node.adaptive_states()["phi_hat"], phi)
-    again.sample((MOCAP_EPOCH + 0.040) * 1e6, arrival=100.048)
+    again.sample((MOCAP_EPOCH + 0.040) * 1e6, arrival=100.048)  # elsewhere: the path keeps its start
     again.status(40, EPOCH + 40_000, arrival=100.041)
     assert again.node.refused is None and again.node.k_origin == 8 and len(again.commands) == 1
     assert again.node.step.context.get_time() == pytest.approx(32 * H)
+    np.testing.assert_allclose(again.node.step.state_arrays()["trajectory_xd_0"], start)
+    assert np.linalg.norm(again.node.step.reference_position() - reference) < 1e-3  # 3 ms further on the path
     late = Injected(scenario, checkpoint=str(path))
     late.sample(MOCAP_EPOCH * 1e6, arrival=100.008)
     late.status(20, EPOCH + 20_000, arrival=100.02)
@@ -215,6 +220,23 @@ def test_the_clock_alignment_of_a_skewed_clock():
     assert a.resets == 0
     a.update(stamp + 10_000_000, 50.0 + 6.0)
     assert a.resets == 1 and a.to_receiver_time(stamp + 10_000_000) == pytest.approx(56.0)
+
+
+def test_the_robot_clock_is_the_least_delayed_recent_status_carried_forward():
+    """:class:`RobotClock` against its definition, ``a + max(r_i - a_i)``
+    over the statuses that arrived in the last 0.1 s (at least the newest),
+    on a robot whose clock runs 5 % slow with stalls and bursts."""
+    rng = np.random.default_rng(3)
+    clock, seen = RobotClock(window=0.1), []
+    a = 100.0
+    for i in range(3000):
+        a += rng.exponential(1e-3) + (0.15 if rng.random() < 0.002 else 0.0)
+        r = 0.95 * i * 1e-3
+        clock.update(r, a)
+        seen.append((a, r - a))
+        at = a + rng.uniform(0, 2e-3)
+        window = [d for arrival, d in seen if arrival >= a - 0.1]  # the newest among them
+        assert clock.now(at) == pytest.approx(at + max(window), abs=1e-12)
 
 
 def test_the_rest_command_is_within_the_drives_limits_and_stable_behind_the_driver(scenario):
