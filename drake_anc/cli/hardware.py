@@ -1,26 +1,13 @@
-"""What the three hardware apps (``apps/robot.py``, ``apps/controller.py``,
-``apps/lcm_measure.py``: :mod:`.robot`, :mod:`.controller`,
-:mod:`.lcm_measure`) share on the command line, beside the policy of every
-app (:mod:`.common`: exit codes, one line, ``--debug``):
+"""What the hardware apps (:mod:`.robot`, :mod:`.controller`, :mod:`.lcm_measure`,
+:mod:`.mocap`, :mod:`.target`) share on the command line, beside every app's
+policy (:mod:`.common`: exit codes, one line, ``--debug``): :func:`open_lcm`
+(a ``DrakeLcm`` on ``--lcm-url``, or exit 2), the argparse types
+(:func:`rt_priority`, :func:`nonnegative_int`, :func:`channel_prefix`),
+:func:`apply_rt_priority`, :class:`StopSignals` (a clean stop between two
+steps, exit 130), :func:`verbose_logging`, :class:`DropMessages` and
+:data:`EXIT_PEER_LOST` (6).
 
-* :func:`open_lcm`: a ``DrakeLcm`` on ``--lcm-url``, or exit 2.  Drake's
-  constructor does not refuse a bad URL: LCM's C code prints its complaint
-  on stderr (``Error: LCM provider "bogus" not found``, ``Bad multicast IP
-  address``, ``unknown provider argument``, ``IP_ADD_MEMBERSHIP: Invalid
-  argument``) and Drake returns an object that publishes into nowhere
-  (measured with Drake 1.51); only a failed self test raises.  So the
-  provider is checked first, and whatever LCM prints while the object is
-  made is caught (on file descriptor 2) and turned into the one line.
-* argparse types: :func:`rt_priority`, :func:`nonnegative_int`,
-  :func:`channel_prefix`; :func:`apply_rt_priority` (exit 2 when the system
-  refuses SCHED_FIFO, before anything runs).
-* :class:`StopSignals`: Ctrl-C, SIGTERM and SIGHUP stop the loop cleanly
-  between two steps (the report and the telemetry are written, exit 130);
-  before the loop has started they interrupt at once.
-* :func:`verbose_logging` (``-v``) and :class:`DropMessages` (a log line
-  that the app prints as its one line instead).
-* :data:`EXIT_PEER_LOST` (6): a side whose other side died during the run.
-"""
+See docs/hardware.md, "Messages" (the LCM URL) and "Exit codes of the three apps"."""
 
 from __future__ import annotations
 

@@ -1,58 +1,13 @@
-"""The wire format between the robot side and the controller side.
+"""The wire format between the robot side and the controller side: the
+channels (:class:`Channels`: ``<prefix>_STATUS``, ``_MEASURED_POSE``,
+``_COMMAND``, and with a motion capture ``_GROUND_TRUTH_POSE``,
+``_MOCAP_POSE``), all Drake lcmtypes; the conventions' constants and stamps
+(the ``robot_mode`` values, :func:`stamp`, :func:`sample_index`); strict
+encoders and decoders (:func:`decode_status`, :func:`decode_command`,
+:func:`decode_pose`, raising only :class:`MessageError`); and the robot's
+command validation (:func:`check_command`).
 
-Three LCM channels, all Drake lcmtypes (the Python module ``drake`` that
-pip's ``drake`` ships), so Drake's own tools (``lcm-spy``, the
-``Panda*Sender/Receiver`` systems) read them:
-
-    <prefix>_STATUS         lcmt_panda_status   robot -> controller, every period
-    <prefix>_MEASURED_POSE  lcmt_scope          robot -> controller, every period
-    <prefix>_COMMAND        lcmt_panda_command  controller -> robot, one per status
-
-and, with a motion capture (``apps/robot.py --ground-truth``, ``apps/mocap.py``):
-
-    <prefix>_GROUND_TRUTH_POSE  lcmt_scope  robot -> mocap, every period (the true [p_WE; q_WE])
-    <prefix>_MOCAP_POSE         lcmt_scope  mocap -> controller, [p_SE; q_SE], utime the capture time
-                                            on the mocap's clock (``mocap`` module docstring)
-
-``prefix`` is ``PANDA`` by default, as in Drake's Panda driver, whatever the
-arm: the Panda messages carry arrays of any joint count.
-
-Conventions (ours, on top of the message definitions):
-
-* Time stamps: ``status.utime`` is the robot's simulated time in
-  microseconds, ``int(t * 1e6)`` (what Drake's ``PandaStatusSender`` and
-  ``LcmScopeSystem`` write); the pose of the same step carries the same
-  ``utime``.  A command's ``utime`` is the ``utime`` of the status it was
-  computed from (echoed, not the controller's clock): the robot measures a
-  command's age, rejects stale or reordered ones, and the loop latency is
-  measured, all from that one number.
-* Commands are in torque mode: ``control_mode_expected =
-  CONTROL_MODE_TORQUE`` and ``num_joint_torque`` = the arm's joint count;
-  the position and velocity arrays are ignored (Drake's convention is to
-  leave them empty).
-* The status's ``robot_mode`` (``franka::RobotMode``) says what the robot
-  did over the step that ended at this status: ``kIdle`` waiting for a
-  first command, ``kMove`` applying the controller's commands, ``kReflex``
-  braking (no fresh command within the timeout; a Franka stops with a
-  reflex then).  While it brakes the commands are not applied, and the
-  controller does not advance its adaptive laws on that status.
-  ``kOther`` (0, what Drake's ``PandaStatusSender`` writes) means "not
-  said" and counts as applying.  ``kUserStopped`` marks the robot's last
-  status: its run is over (done, stopped by a signal, or its arm
-  diverged), sent a few times when it ends, so that the controller can
-  tell a robot that ended its run from one that went silent.
-* The end-effector pose, which ``lcmt_panda_status`` does not carry (a real
-  Franka reports ``O_T_EE`` computed from its own kinematic model; here it is
-  the external sensor of the paper, think of a camera), travels as an
-  ``lcmt_scope`` of 7 values ``[p; q_wxyz]`` (``LcmScopeSystem``'s message).
-  The controller takes it from that message only: it never computes the
-  measured pose from a model.
-
-The decoders here are strict (exact length, known fingerprint, non-negative
-sizes) and never raise anything but :class:`MessageError`; they are plain
-``struct``/``numpy`` code, equal to the generated ``decode`` of the lcmtypes
-(``tests/hardware/test_messages.py`` checks both ways) and a few times faster.
-"""
+See docs/hardware.md, "Messages" (the channels and their conventions)."""
 
 from __future__ import annotations
 

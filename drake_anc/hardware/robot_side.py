@@ -1,92 +1,13 @@
-"""The robot side: the simulated arm as a Panda driver on LCM.
+"""The robot side: the simulated arm as a Panda driver on LCM, its station
+paced in real time (:class:`RealTimePacer`), the commands received
+(:class:`CommandInbox`), validated, held, timed out and braked
+(:class:`CommandGuard`, :class:`BrakeDamping`), the status published with the
+guard's mode (:class:`StatusPublisher`); :func:`build_robot_side` builds it
+around ``make_station`` and :class:`RobotSide` runs it (its report,
+``controller_lost``, ``announce_end``).
 
-    LCM <prefix>_COMMAND ──> CommandInbox ──> command_guard ── actuation ──> station
-                                                   ▲   └── commanded_torque ─┐
-                         station.joint_state ──────┘                         │
-    station.joint_state, applied_torque, commanded_torque, guard_status ──> StatusPublisher ──> <prefix>_STATUS
-    station.measured_pose ──> LcmScopeSystem ──> <prefix>_MEASURED_POSE
-    station.world_pose (or the ideal measured_pose) ──> LcmScopeSystem ──> <prefix>_GROUND_TRUTH_POSE
-                                                         (only with ground_truth, for apps/mocap.py)
-
-The station is ``make_station(robot, time_step=h)`` with ``h`` the driver's
-period; everything it publishes goes out every ``h``: the pose through
-Drake's ``LcmScopeSystem``, the status through :class:`StatusPublisher`,
-the fields Drake's ``PandaStatusSender`` writes plus the guard's mode as
-``robot_mode`` (Drake's sender has no input for it, and its message is
-opaque to Python), so the controller can tell when its commands are not
-applied.  Commands are decoded and validated by
-:class:`CommandGuard` itself (Drake's ``PandaCommandReceiver`` does not fit:
-it throws on a wrong joint count, which would stop the robot, does not look at
-NaN, and does not expose ``utime``, so it cannot drop stale or reordered
-commands or measure their age).
-
-Clocking (one step of the Simulator at ``t_k = k h``):
-
-1. ``command_guard``'s periodic *unrestricted* update at ``t_k`` (it runs
-   before the plant's discrete update of the same step, so the torque it
-   chooses acts on this step): the pacer waits until the wall clock reaches
-   ``t_k`` (real time), pumping LCM in the last ``spin`` before the tick (and
-   every ``poll`` before it, if asked: finer arrival stamps, more CPU);
-   then every command received
-   since the last update is validated and the newest valid one is held
-   (zero-order hold) as the torque over ``[t_k, t_k+1)``.
-2. The plant steps to ``x_k+1``.
-3. Publish events at ``t_k+1``: status and pose of ``x_k+1`` go out at once,
-   i.e. about one robot compute time after the wall clock passed ``t_k``.
-
-So the controller has the rest of the period, ``h`` minus the robot's compute
-time, to answer status ``k+1`` before the update at ``t_k+1`` applies it: a
-command answering the current status, in time, reproduces the in-diagram
-sampled loop exactly (torque ``k`` from state ``k``, no extra delay); a late
-one is still applied at the next update (counted as a missed deadline).  The
-Simulator's own ``target_realtime_rate`` is not used (it sleeps at the start
-of each step without polling LCM); :class:`RealTimePacer` paces instead.
-No ``LcmInterfaceSystem`` either: it polls LCM inside ``CalcNextUpdateTime``
-at every step, where the pacer polls exactly when the loop needs it.
-
-Start-up: with ``wait_for_controller`` (default) the robot publishes its
-``t = 0`` status and holds the clock at 0 (republishing it every
-``republish_period``) until a valid command answering it arrives, so the task
-starts when the controller is ready, as the in-diagram run does.
-
-Faults: a command is never applied unless it decodes exactly, is in torque
-mode, has the arm's joint count, holds only finite numbers within
-``torque_limit_factor`` times the model file's effort limits, and its
-``utime`` is newer than the last valid command's and not newer than the
-newest status (``messages.check_command``); every rejected message is
-counted by reason.
-When the newest valid command answers a status older than ``timeout`` the
-robot brakes: the commanded torque is dropped and the joints get
-
-    tau = -D(q) v  (+ g(q) if brake_holds_gravity)
-
-with ``D(q) = c(q) diag(M(q0)) / brake_time_constant`` (:class:`BrakeDamping`:
-each joint's own velocity decays with that time constant at the start pose;
-``c(q) <= 1`` keeps ``h lambda_max(M(q)^-1 D) <= 1``, below the explicit-step
-limit of 2, where the arm has a mode much lighter than its joints' diagonal
-inertias: on the Panda with joints 1 and 3 coaxial, ``theta_2 = 0``, the
-unscaled brake has 3.1 there, and a 15 ms brake threw the two joints apart and
-the arm diverged) unless ``brake_damping`` gives a diagonal ``D``, and
-``g(q)`` the gravity torque of the robot's own (true) model, as a real arm
-holds itself; without it, the arm sinks under gravity at ``g / D``.  The robot says so in its log, its
-report and every status while it brakes (``robot_mode = kReflex``; the
-controller then holds its adaptive laws), and resumes when a fresh valid
-command arrives (unless ``resume_after_brake`` is false: then it stays
-braked).  Nothing received can stop it: the LCM handler and the validation
-catch everything.  A run that ends with no valid command for its last
-``controller_lost_after`` seconds lost its controller
-(:meth:`RobotSide.controller_lost`, in the report).  When a run ends, the app
-tells the controller so (:meth:`RobotSide.announce_end`: the last status).
-
-Gravity convention (``gravity_compensation``): false (default) means the
-command is the whole joint torque, the paper's convention (its controller
-learns gravity).  True is the Franka convention (``franka::Torques``: "joint-
-level torque commands without gravity and friction"): the robot adds its own
-model's ``g(q)`` to every command; a controller for that robot must not
-include gravity.  (Friction compensation, which the Franka also adds, is not
-modelled: the station's friction is part of what the paper's controller
-learns.)
-"""
+See docs/hardware.md, "The robot side" (the diagram, one tick, what is never
+applied, the brake, the gravity convention) and "Messages"."""
 
 from __future__ import annotations
 
