@@ -1,22 +1,10 @@
-"""The controller's checkpoint: its adaptive states on disk, written
-atomically, so a restarted controller resumes what it learned.
+"""The controller's checkpoint: its adaptive states, and what a resume checks,
+in one ``.npz`` written atomically, so a restarted controller resumes what it
+learned: :func:`save_checkpoint`, :func:`load_checkpoint`,
+:func:`check_matches` (the refusals on resume), :class:`CheckpointWriter`
+(every ``checkpoint_every`` updates), :func:`scenario_digest`.
 
-One ``.npz`` file: every discrete state group (``xd_0``, ...) and the
-continuous state (``xc``) of the controller's diagram, which for the paper's
-controller are ``phi_hat`` and ``W_hat`` (also stored under those names, for
-people and plots), plus what a resume checks and needs: the digest of the
-scenario sections that shape the controller, the period, the joint count,
-the sample index and ``utime`` of the last update, the task-time origin, the
-start pose the trajectory was built from, the last measured joint state and
-pose.
-
-Atomic: the file is written to a temporary name in the same directory and
-moved over the old one with ``os.replace`` (atomic on POSIX), so a reader, or
-a controller killed mid-write, sees the old checkpoint or the new one, never
-a torn one.  ``fsync`` (off by default: it can take milliseconds, inside the
-control loop) makes it survive a power cut too; a killed *process* loses
-nothing without it.
-"""
+See docs/hardware.md, "The controller side" ("The checkpoint")."""
 
 from __future__ import annotations
 

@@ -1,74 +1,12 @@
-"""The controller side: the fixed-rate controller as its own process on LCM.
+"""The controller side: the fixed-rate controller as its own process on LCM,
+one update and one command per status.  :class:`ControllerNode` receives,
+checks the start, steps the controller's diagram by hand and checkpoints;
+:func:`build_controller_diagram` wires the scenario's controller, unchanged,
+to the hardware station (``make_station(resolved, hardware=True)``);
+:func:`fixed_rate_scenario` gives the paper's controller at the loop's rate.
 
-Every status (with the pose of the same ``utime``) is one controller update
-and one command:
-
-    <prefix>_STATUS, <prefix>_MEASURED_POSE ──> ControllerNode
-        ├─ joint_state, measured_pose ──> station ──> the scenario's controller (unchanged)
-        │                              trajectory ─┘         │ tau
-        └─ <prefix>_COMMAND (utime = the status's) <── station.actuation
-
-The station is ``make_station(resolved, hardware=True)``, the station's
-ports fed from the messages (``station.HardwareStationInterface``), so
-``closed_loop.add_controller`` wires any controller to it exactly as to the
-simulated station.  The controller's diagram is then stepped by hand:
-
-1. task time ``t = (k - k0) h`` from the status's sample index ``k``
-   (``utime`` is the robot's clock; ``k0`` the first status's index), the
-   status and pose as fixed input values (at the first status, then the
-   diagram's initialization events, on a fresh start as on a resume);
-2. the command output evaluated and published at once (direct feedthrough:
-   the torque of this sample from this sample's measurements);
-3. then, off the critical path, the adaptive states advanced for this
-   sample: the unique periodic discrete update of the fixed-rate controller
-   (``EvalUniquePeriodicDiscreteUpdate``, the estimator's law (25) and the
-   weights' (26) with this sample's inputs, as the in-diagram Simulator does
-   at ``t_k``), or, for a continuous-time baseline, a Simulator integrating
-   to the next sample with the inputs held;
-4. every ``checkpoint_every`` updates the states go to the checkpoint
-   (``checkpoint.py``).
-
-A missed status (a gap in ``k``) is bridged by the held update (discrete) or
-by integrating across it (continuous), and counted; a repeated status gets
-the same command again (no update); an older one is dropped.  An update
-whose receive-to-done time exceeds the period is an overrun, counted and
-reported with the compute (receive to publish) and CPU times.
-
-While the robot brakes its commands are not applied, and it says so in
-every status (``robot_mode = kReflex``, ``messages`` module docstring): on
-such a status the command is computed and published as always (the robot
-resumes on it), but the discrete states (the fixed-rate controller's
-adaptive laws, ``phi_hat`` and ``W_hat``) are not advanced, neither for the
-status nor for missed ones before it, and the update is counted
-(``frozen_updates``).  Integrating them would wind them up: the arm is held
-while the trajectory goes on, and laws (25), (26) would learn the growing
-errors as model errors (docs/hardware.md).  The status reports the step
-before it, so the freeze starts and ends one sample after the brake.
-Continuous-time controllers (baselines, sampled over LCM for comparison)
-integrate through braking as before.
-
-The paper's controller always runs in its fixed-rate form: a scenario that
-gives it in continuous time gets it at the loop's rate, with the rate-aware
-robust term where the plain one would be unstable at that rate
-(:func:`fixed_rate_scenario`; the shipped scenarios at 1 kHz, which diverge
-within seconds sampled as they stand).
-
-Start-up checks (the controller refuses to start, publishing nothing, on):
-a status of another joint count; stamps not on the grid of the controller's
-period (a robot at another rate; a later status off the grid stops the
-controller, exit 2); non-finite values; a fresh start whose
-joint angles are more than ``joint_tolerance`` from the scenario's
-``initial_positions`` or whose measured pose is more than ``pose_tolerance``
-/ ``orientation_tolerance`` from the scenario's start pose (computed from
-the scenario's model file at ``initial_positions``: a configuration check,
-which never enters the control law; the measured pose only ever comes from
-the pose message); a resume whose checkpoint is of another scenario, rate or
-arm, is newer than the robot's clock (the robot restarted), or whose last
-pose is more than ``resume_tolerance`` from the measured one.
-
-A trajectory given relative to the start pose is built from the first
-*measured* pose (and, on resume, from the checkpoint's), not from a model.
-"""
+See docs/hardware.md, "The controller side" (the diagram, one update, the
+start-up checks, the checkpoint) and "While the robot brakes"."""
 
 from __future__ import annotations
 

@@ -1,8 +1,9 @@
 """The controller's diagram stepped by hand, one sample per status
-(``controller_side`` module docstring, steps 1 to 3): the inputs fixed to
-the status and pose, the command evaluated, then the adaptive states
-advanced (the unique periodic discrete update of a fixed-rate controller,
-or a Simulator integrating a continuous-time one to the next sample)."""
+(docs/hardware.md, "The controller side", "One update", steps 1 to 3): the
+inputs fixed to the status and pose, the command evaluated, then the
+adaptive states advanced (the unique periodic discrete update of a
+fixed-rate controller, or a Simulator integrating a continuous-time one to
+the next sample)."""
 
 from __future__ import annotations
 

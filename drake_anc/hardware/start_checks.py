@@ -1,5 +1,5 @@
-"""The controller side's start-up checks (``controller_side`` module
-docstring): what the first status and pose must be for the controller to
+"""The controller side's start-up checks (docs/hardware.md, "The
+controller side"): what the first status and pose must be for the controller to
 start, afresh or from a checkpoint.  Each check returns None to go on, or
 the one line saying why the controller refuses."""
 
