@@ -1,30 +1,12 @@
 """The transport floor: what LCM over UDP costs on this machine with no
-simulation and no controller in the way, as a yardstick for the loop's
-latency (``measure.py`` runs it before the loop, in the same run).
+simulation and no controller in the way, a yardstick for the loop's latency
+(``loop_measurement`` measures it before the loop, in the same run).  Two
+bare processes, :func:`publish` and :func:`receive` (``python -m
+drake_anc.hardware.floor receive URL CHANNEL OUT.npz`` and ``... publish URL
+CHANNEL RATE BYTES SLEEPING_S BUSY_S``); :func:`measure_floor` runs both and
+returns the figures (:func:`analyse_floor`).
 
-Two bare processes on a private multicast URL of the same kind as the
-loop's (``udpm://...?ttl=0``, another port):
-
-* the **publisher** sends, at the loop's rate, one message of the status's
-  size (``messages.status_size`` for the arm's joint count) holding its
-  sequence number, its phase and its ``time.monotonic()`` stamp
-  (``CLOCK_MONOTONIC``, machine-wide) taken just before ``Publish``; it
-  paces as the robot's pacer does (sleep to ``spin`` before the tick, spin
-  to it);
-* the **receiver** stamps each message on arrival in its LCM handler, as the
-  controller stamps a status, and waits as the controller does:
-  ``HandleSubscriptions(20)`` (sleeping in the kernel until a packet comes;
-  phase ``sleeping``), then, if asked, ``HandleSubscriptions(0)`` in a loop
-  (busy-polling a core; phase ``busy``, as ``controller.py --busy-wait``).
-
-One-way latency is arrival minus send stamp; loss is the share of the
-messages sent in a phase that never arrived.  The first ``WARMUP`` seconds
-are sent but not counted (page faults, the first wake-ups).
-
-``python -m drake_anc.hardware.floor receive URL CHANNEL OUT.npz`` and
-``... publish URL CHANNEL RATE BYTES SLEEPING_S BUSY_S`` are the two
-processes; :func:`measure_floor` runs both and returns the figures.
-"""
+See docs/hardware.md, "Measured" (item 1, the transport floor)."""
 
 from __future__ import annotations
 

@@ -1,44 +1,13 @@
 """The controller side on drake-franka-driver's protocol (``apps/controller.py
---driver franka``; docs/hardware.md, "The controller on the Franka driver"):
+--driver franka``): :class:`FrankaControllerNode` (time from the arm's
+``robot_utime``, one command per status, a silence ends it), its receive
+(:class:`FrankaReceive`: the statuses, and the motion capture's pose carried
+onto the arm's clock by :class:`RobotClock` and ``mocap.ClockAlignment``),
+the rest while the motion capture is lost (:class:`RestCommand`) and the
+scenario adapted to the protocol (:func:`franka_controller_scenario`).
 
-    <prefix>_STATUS      lcmt_panda_status (utime: the driver's wall clock;   ──┐
-                         robot_utime: the arm's own, whole ms)                  ├─> FrankaControllerNode
-    <prefix>_MOCAP_POSE  lcmt_scope [p_SE; q_SE], utime: the capture time on ──┘       │
-                         the motion capture's own clock (us)                          │
-    <prefix>_COMMAND     lcmt_panda_command, torque mode, 7 torques without gravity <─┘
-                         (utime: the status's, echoed)
-
-What each of the driver's rules changes here (the rules: docs/hardware.md, "The
-Franka driver"):
-
-* time is the arm's: task time ``t = (k - k0) h`` with ``k = robot_utime / h``
-  (the fixed 1 ms period; ``utime`` only ever echoed, so the driver's expiry
-  test against its own wall clock holds); no status is refused for being off a
-  grid; a gap in ``k`` is missed samples, counted and bridged by the held
-  update as on the other protocol; a robot at a sub-multiple of the rate is
-  refused (:class:`~.start_checks.StatusSpacing` on ``k``);
-* the pose is the motion capture's newest sample by its stamp, its capture
-  time carried onto the arm's clock (:class:`RobotClock` from the statuses'
-  arrivals, the motion capture's :class:`~.mocap.ClockAlignment` of the
-  samples' arrivals on it; the scenario's ``robot.sensor.latency`` taken as
-  known) and fed to the
-  controller as ``pose_stamp``: the pose predictor carries it to now from the
-  encoders;
-* the driver never says that its loop ended (every status is ``kMove``): a
-  silence of ``idle_exit`` (0.5 s) ends the controller (exit 6);
-* the torque excludes gravity (``robot.actuation: gravity_excluded``), stays
-  within the drives' limits (``controller.command_limits``; a torque beyond a
-  joint's limit after libfranka's filter ends the driver's loop) and is
-  checked finite before it leaves;
-* the answer to status k acts from tick k+1: the sampling rule with that tick
-  of delay (``resolution.sampling``, ``command_delay=1``);
-* the motion capture silent for ``pose_timeout`` (0.2 s; no new sample
-  arrived, on the robot's clock): the arm is brought to rest
-  (:class:`RestCommand`), the adaptive laws and the command limiter held; a
-  sample arriving (the silence below ``pose_timeout / 2``) resumes the controller with the path re-latched through the
-  arm's pose and returned to itself over ``relatch_blend`` (2 s;
-  :class:`~.relatch.RelatchedReference`).
-"""
+See docs/hardware.md, "The controller on the Franka driver" (what each rule
+of the driver changes here)."""
 
 from __future__ import annotations
 

@@ -1,30 +1,13 @@
 """The simulated arm behind drake-franka-driver's torque mode
 (RobotLocomotion/drake-franka-driver, ``franka_driver.cc`` at 0a42044,
-``--control_mode=torque``) and the libfranka control loop under it
-(docs/hardware.md, "The Franka driver").
+``--control_mode=torque``) and the libfranka control loop under it:
+:class:`FrankaTorqueLoop` (one 1 kHz tick: the status out, the command
+channel polled, the expiry, the damping, the Control's checks and reflexes),
+:class:`PcJitter` (the PC's delay of each tick), :class:`FrankaSide` and
+:func:`build_franka_side`.
 
-    station.joint_state, applied_torque (tau_J_d), joint_force, tool pose ──> FrankaTorqueLoop ── actuation ──> station
-          (each 1 kHz tick: <prefix>_STATUS out, poll <prefix>_COMMAND, the torque;  <prefix>_GROUND_TRUTH_POSE out)
-
-Each tick ``t_k = k h`` (h = 1 ms, the Control's own clock) the loop's
-unrestricted update is the driver's ``DoTorqueControl`` inside libfranka's
-``ControlLoop``: the status of ``x_k`` is published, stamped with the wall
-clock (``utime``) and the robot's time (``robot_utime``, whole ms); the
-command channel is polled without waiting and the newest message received
-replaces the held command; a held command whose ``utime`` is more than
-``expire_sec`` from the wall clock is dropped; with no command the torque is
-``-kd v`` (the arm adds gravity), else the command (torque mode, 7 joints, or
-the loop ends), less ``g(q)`` with ``remove_gravity_compensation``; libfranka
-low-passes and rate-limits it against the last ``tau_J_d`` (the station's
-``ArmDrives`` apply exactly that; the loop checks it first) and refuses a
-non-finite one.  The Control's reflexes (a torque beyond a joint's limit, a
-joint position or velocity limit, an external torque over the collision
-threshold) and every exception end the loop: the driver runs its automatic
-error recovery and publishes nothing more (the run ends).  The PC's jitter
-delays each tick's callback (:class:`PcJitter`); the arm and ``robot_utime``
-do not jitter.  A command computed from tick k's status is applied at tick
-k+1 at the earliest and reaches the arm through the drives one tick later.
-"""
+See docs/hardware.md, "The Franka driver" (and "Rule by rule, with the
+source lines")."""
 
 from __future__ import annotations
 

@@ -1,19 +1,11 @@
-"""The motion capture as a process of its own (``apps/mocap.py``): the
-bench's pose sensor (``robot.sensor``: rate, latency, noise, dropouts, the
-sensor frame ``S``) on its own schedule and its own clock, fed by the robot
-side's ground truth; and the alignment of its clock that a receiver
-estimates from arrival times (docs/hardware.md, "The motion capture").
+"""The motion capture as a process of its own (``apps/mocap.py``): the bench's
+pose sensor (``robot.sensor``, the station's own model,
+:mod:`drake_anc.station.pose_sensor`) sampling the robot side's ground truth
+on its own schedule and its own clock (:class:`MocapPublisher`,
+:class:`MocapNode`, :class:`MocapClock`); and a receiver's estimate of that
+clock from arrival times (:class:`ClockAlignment`).
 
-    <prefix>_GROUND_TRUTH_POSE ──> MocapPublisher ──> <prefix>_MOCAP_POSE
-      lcmt_scope [p_WE; q_WE]        capture k at k / rate_hz (mocap clock),
-      every robot tick               published latency later unless dropped
-                                     lcmt_scope [p_SE; q_SE], utime = capture time
-
-The model is the station's (:mod:`drake_anc.station.pose_sensor`): the same
-seeded noise and dropout tables (:class:`~drake_anc.station.pose_sensor.SensorTables`,
-sample ``k`` of the mocap's run drawing row ``k``) and the same sample
-(:func:`~drake_anc.station.pose_sensor.noisy_sample`).
-"""
+See docs/hardware.md, "The motion capture" and "Aligning the clocks"."""
 
 from __future__ import annotations
 

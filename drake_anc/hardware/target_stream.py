@@ -1,26 +1,11 @@
-"""The streamed targets of a ``!Streamed`` trajectory over LCM: the channel,
-its strict decoder, and the controller side's subscriber.
+"""The streamed targets of a ``!Streamed`` trajectory over LCM: the
+``<prefix>_TARGET`` channel (:func:`target_channel`, Drake's ``lcmt_scope``
+of ``[p; q_wxyz]``), its strict decoder (:func:`decode_target`,
+:func:`encode_target`) and the controller side's subscriber
+(:class:`TargetSubscriber`: the newest target by its stamp, the trajectory
+block's ``target`` input).
 
-    <prefix>_TARGET   lcmt_scope   planner or teleoperator -> controller, at any rate (10-50 Hz)
-
-The message is Drake's ``lcmt_scope`` of 7 values ``[p; q_wxyz]``, a tool
-pose in the task frame (the sensor's frame ``S`` on a bench), the layout of
-``<prefix>_MEASURED_POSE`` (``messages``): any LCM binding with Drake's
-lcmtypes can send one, Drake's ``LcmScopeSystem`` publishes one from a
-diagram's 7-wide port, ``lcm-spy`` shows it, and a recorded pose stream
-replays as targets.  A richer type (``lcmt_robot_plan``) would carry timing
-and derivatives the generator does not take: a target is a pose, and the
-generator makes the motion.  ``utime`` is the sender's clock (us) when it
-sent the target: the generator holds the interval between two stamps, so
-the stamps must come from one clock; their origin is free.
-
-:class:`TargetSubscriber` keeps the newest target: a stamp older than the
-newest (a reordered datagram) or equal to it (a repeat) is dropped, unless
-it is more than :data:`RESTART` older (a sender restarted its clock: a new
-stream).  :meth:`TargetSubscriber.value` is what the trajectory block's
-``target`` input takes (``controller.target_filter``): ``[p; q; stamp]``, the
-stamp below 0 before any target (the generator then holds the start pose).
-"""
+See docs/hardware.md, "Targets streamed live" ("The channel")."""
 
 from __future__ import annotations
 
