@@ -2,23 +2,12 @@
 and Tan (ICRA 2008) for robot arms with uncertain kinematics and dynamics, as
 a Drake systems-framework diagram.
 
-The public API::
-
-    import drake_anc
-
-    scenario = drake_anc.load_scenario("section_v")       # or a file, or data="..."
-    resolved = drake_anc.resolve(scenario)                  # every check; the only place that raises
-    result = drake_anc.simulate(resolved)                   # a RunResult: logs, divergence, timing
-    loop = drake_anc.build_closed_loop(resolved)            # the Diagram, to run yourself
-
-    # The blocks on their own:
-    station = drake_anc.make_station(resolved)              # plant, sensor, friction: named ports
-    ports = drake_anc.add_controller(builder, station, trajectory, resolved)
-
-Everything else (``drake_anc.controller``, ``drake_anc.station``,
-``drake_anc.baselines``, ...) is importable too; ``docs/architecture.md`` maps
-the modules to the block diagram.
-"""
+The public API: ``load_scenario``, ``resolve`` (every check; the only place
+that raises), ``simulate`` (a ``RunResult``), ``build_closed_loop`` (the
+Diagram, to run yourself), the blocks ``make_station`` and
+``add_controller``, ``summary_metrics``.  Everything else
+(``drake_anc.controller``, ``drake_anc.station``, ...) is importable too.
+See README.md, "Use it as a library", and docs/architecture.md."""
 
 from .version import __version__  # noqa: F401 - the package's version, one place
 

@@ -1,17 +1,11 @@
 """The compiled maths of the streamed-target generator (``!Streamed``,
 ``controller/target_filter.py``): an online jerk-limited tracker of a
-sampled target pose, one discrete step at a time.
+sampled target pose, one discrete step at a time (:func:`filter_update`,
+:func:`reference_at`; per axis :func:`axis_jerk`, toward the stopping point
+:func:`stop_point` within the safe interval :func:`safe_interval`).
 
-Per position axis, and for the orientation in the frame of its error (the
-first axis along the rotation vector from the target to the reference),
-the reference is a triple integrator whose jerk is held over each step
-``h``; each step takes the jerk that puts the continuous-time least-time
-stopping point of the next state on the target (bisection), within the
-interval of jerks that keeps the next state in a sampled-data safe set of
-the velocity and acceleration limits, with a three-step deadbeat landing;
-docs/scenarios.md (``!Streamed``) states the method, its limits and its bounds.  The
-target between samples is their first-order hold, delayed one interval.
-"""
+See docs/scenarios.md, "``trajectory: !Streamed``" ("The generator": the
+method, its limits and its bounds)."""
 
 from __future__ import annotations
 

@@ -1,24 +1,13 @@
-"""Files a run leaves: written atomically, published whole, with a record of
-what ran.
+"""Files a run leaves: written atomically (:func:`atomic_write_text`,
+:func:`atomic_write_bytes`, :func:`atomic_savez`: a temporary file beside the
+target, then ``os.replace``), result folders built under a hidden name and
+published whole (:class:`OutputFolder`, :func:`publish`), their destinations
+checked before anything runs (:func:`check_destination`,
+:func:`check_study_destination`), the default places (:func:`default_root`,
+:func:`default_run_folder`) and the record of what ran (:func:`provenance`).
 
-* :func:`atomic_write_text` / :func:`atomic_write_bytes`: a temporary file
-  beside the target, flushed, then ``os.replace``: a reader sees the old file
-  or the new one, never half of one.
-* :class:`OutputFolder`: a result folder built under a hidden
-  ``.<name>.incomplete-*`` name beside its destination and published at once
-  (:func:`publish`, which checks the destination again: another run may have
-  published there meanwhile), so a crashed or interrupted run never leaves a
-  folder that looks whole; :func:`check_destination` (and
-  :func:`check_study_destination` for a study's folder) says before anything
-  is simulated, and without writing anything, whether the destination can be
-  written at all; :func:`default_run_folder` names a run's folder uniquely.
-* :func:`provenance`: package versions, the git commit of a checkout and
-  whether it was modified (a hash of the diff), for every record;
-  :func:`default_root`, where the apps' default folders go.
-
-Files and folders get the user's umask, as any other tool's (a temporary
-folder from ``tempfile.mkdtemp`` would be 0700).
-"""
+See docs/apps.md, "simulate" (the folder) and "Exit codes, and what each
+leaves on disk"."""
 
 from __future__ import annotations
 

@@ -1,19 +1,12 @@
 """Runs a study's pending runs: on Dask (a LocalCluster of worker processes,
-or an existing scheduler), or one after the other in this process
-(``workers=0``).
+which ignore SIGINT, or an existing scheduler: :func:`connect_scheduler`,
+:func:`check_workers`) or one after the other in this process
+(``workers=0``), through :class:`Executor`.  Each run writes its own records
+(``sweep.run_one``); a Ctrl-C or SIGTERM cancels what has not started and
+stops the workers at once.
 
-Each run writes its own records (``sweep.run_one``), so whatever stops the
-study keeps every run that finished.  On Ctrl-C or SIGTERM (a
-``KeyboardInterrupt`` in the main thread) the runs not started are
-cancelled, the workers are stopped at once (a running simulation has
-nothing worth waiting for: its records are written only when it ends) and
-Dask's shutdown chatter is silenced; then the ``KeyboardInterrupt`` goes on
-to the app, which says what was kept.
-
-Worker processes of a LocalCluster ignore SIGINT: a Ctrl-C in a terminal
-reaches the whole process group, and the study, not each worker, decides
-what to do with it.
-"""
+See docs/apps.md ("compare", "sweep", and what a Ctrl-C keeps) and
+docs/studies.md."""
 
 from __future__ import annotations
 

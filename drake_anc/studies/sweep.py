@@ -1,33 +1,12 @@
-"""Monte-Carlo and grid studies over uncertainty and gains (the computation;
-``drake_anc.cli.sweep`` is the app, ``drake_anc.studies.runner`` runs the
-runs on Dask or in this process).
+"""Monte-Carlo and grid studies over uncertainty and gains (the computation):
+the study file read and checked (:func:`load_study`, :class:`Study`), its
+runs planned (:func:`points`, :func:`make_scenario`, the derived variables
+:data:`DERIVED`), one run made and recorded (:func:`run_one`: its records
+under ``runs/<id>``, the id the hash of its resolved scenario), the table and
+the plots (:func:`report_rows`, :func:`write_table`, :func:`write_plots`).
+``drake_anc.cli.sweep`` is the app; :mod:`.runner` runs the runs.
 
-A *study* is a YAML file (``docs/studies.md`` documents every field)::
-
-    name: payload
-    base_scenario: section_v                   # optional: a file (relative to the study) or a shipped name
-    overrides: {duration: 10}                  # optional; applied to the base, as a scenario file
-    steady_after: 5.0                          # metrics window start (s)
-    success_position_rms: 0.01                 # a run succeeds below this (m)
-    grid:                                      # cartesian product ...
-      robot.payload_mass: [0.0, 1.0, 2.0]
-    monte_carlo:                               # ... and/or random samples
-      samples: 20
-      seed: 1
-      vary:
-        kinematic_error: {uniform: [0.0, 0.3]}
-        robot.friction_scale: {uniform: [0.5, 2.0]}
-
-A variable is a dotted scenario field (a scalar given to a list field fills
-every entry) or one of the derived variables in ``DERIVED``.  Every run is
-identified by the hash of its fully resolved scenario; each finished run
-writes ``runs/<id>.yaml`` (its scenario), ``runs/<id>.npz`` (error
-histories) and last ``runs/<id>.json`` (its metrics: the mark that it
-finished), each atomically, so rerunning a study skips what is done, an
-interrupted study loses no finished run, and a damaged record is rerun.
-The steady-window columns are computed again from the ``.npz`` whenever a
-table is written, so they always follow the ``steady_after`` asked for.
-"""
+See docs/studies.md (the fields, the variables, the study folder)."""
 
 import copy
 import csv
