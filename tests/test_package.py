@@ -1,8 +1,10 @@
 """The package stands on its own: a wheel built from the checkout, installed
 with pip into a fresh virtual environment outside the checkout, runs the
 README's library example, finding its models and scenarios through Drake's
-package map inside the installed package."""
+package map inside the installed package.  And its modules say in a few lines
+what each holds (the discussion is in docs/)."""
 
+import ast
 import os
 import subprocess
 import sys
@@ -72,3 +74,14 @@ def test_pip_install_into_a_fresh_venv_runs_the_readme_example(wheel, tmp_path):
     models = next(line for line in r.stdout.splitlines() if line.startswith("MODELS")).split(" ", 1)[1]
     assert Path(models).is_relative_to(Path(site)), models  # the installed copy, not the checkout
     assert "position error" in r.stdout
+
+
+def test_module_docstrings_are_short():
+    """Every module's docstring under drake_anc/ says what the module holds in
+    a few lines; the discussion is in docs/ (docs/architecture.md)."""
+    long = {}
+    for path in sorted((ROOT / "drake_anc").rglob("*.py")):
+        doc = ast.get_docstring(ast.parse(path.read_text(), str(path)))
+        if doc is not None and len(doc.strip().splitlines()) > 12:
+            long[path.relative_to(ROOT).as_posix()] = len(doc.strip().splitlines())
+    assert not long, f"module docstrings over 12 lines (move the discussion to docs/): {long}"
