@@ -4,8 +4,10 @@ it at its time exactly."""
 
 import numpy as np
 import pytest
+from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import Diagram
 
 from drake_anc.closed_loop import build_closed_loop
 from drake_anc.resolution import resolve
@@ -114,9 +116,28 @@ def test_no_controller_sees_the_payload(controller):
     loop.station.set_payload_mass(context, MASS)
     assert np.max(np.abs(loop.plant.CalcGravityGeneralizedForces(plant_context) - g)) > 1.0
     np.testing.assert_array_equal(command.Eval(station_context), before)
-    for system in loop.diagram.GetSystems():  # and no other plant has the body
-        plant = getattr(system, "_plant", None)
-        assert plant is None or not plant.HasBodyNamed("pickup_payload")
+    plants = plants_in(loop.diagram)
+    assert plants.pop(id(loop.plant))[1].HasBodyNamed("pickup_payload")  # the walk finds the station's plant
+    # the baselines model the arm on a plant of their own, the paper's controller on none
+    assert len(plants) == (0 if "AdaptiveNn" in controller else 1), sorted(name for name, _ in plants.values())
+    for name, plant in plants.values():  # and no other plant has the body
+        assert not plant.HasBodyNamed("pickup_payload"), name
+
+
+def plants_in(diagram):
+    """Every ``MultibodyPlant`` in ``diagram`` and its sub-diagrams, as a
+    system or held by one (a controller's own model), by ``id``: (the name of
+    the system holding it, the plant)."""
+    found = {}
+    for system in diagram.GetSystems():
+        held = [system] + [v for v in vars(system).values() if isinstance(v, MultibodyPlant)]
+        for plant in held:
+            if isinstance(plant, MultibodyPlant):
+                found.setdefault(id(plant), (system.get_name(), plant))
+        if isinstance(system, Diagram):
+            for key, value in plants_in(system).items():
+                found.setdefault(key, value)
+    return found
 
 
 def test_without_a_pickup_there_is_no_payload_body():
