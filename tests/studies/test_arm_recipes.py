@@ -5,12 +5,18 @@ are its own figures over Section V's of the same run, the fitted gains keep
 the project refuses is a row saying why (short runs: the figures are checked
 for consistency, not for speed)."""
 
+import re
+from pathlib import Path
+
+import numpy as np
 import pytest
 import yaml
 
 from app_support import REPO, assert_one_line, run_here
 
+import drake_anc
 from drake_anc.cli.common import EXIT_BAD_INPUT
+from drake_anc.scenario import ScenarioError
 from drake_anc.studies.benchmark.measure import ARM_RECIPES, BenchmarkConfig, bench_arms
 
 
@@ -24,6 +30,55 @@ def test_each_recipe_writes_only_the_model_its_frame_and_the_start_pose():
         assert data["robot"]["model"].startswith("package://example-robot-data/robots/"), label
     for arm in ("UR3", "UR5", "UR10", "Panda", "xArm7", "z1"):
         assert any(arm in label for label in labels), arm
+
+
+#: The recipes the project refuses, and the reason their one line gives.
+REFUSED = {"Kinova Jaco2": r"^robot\.model: .*kinova\.urdf' could not be parsed: .*Material 'carbon_fiber' was "
+                           r"previously defined",
+           "SO-100": r"^robot\.model: .*so100\.urdf' has 5 joint\(s\) on the chain to 'gripper' .*needs at least 6"}
+
+
+def table_models():
+    """The model files of docs/arms.md's table of arms from the recipe (its
+    rows after the two shipped scenarios')."""
+    text = (REPO / "docs" / "arms.md").read_text()
+    start = text.index("| arm (example-robot-data file; frame) |")
+    lines = text[start:].splitlines()[2:]  # after the header and its rule, up to the table's end
+    rows = lines[:next((i for i, line in enumerate(lines) if not line.startswith("| ")), len(lines))]
+    first = [row.split(" | ")[0] for row in rows]
+    assert len(first) >= 10, first
+    return {Path(m).name for cell in first if "scenarios/" not in cell and "Section V" not in cell
+            for m in re.findall(r"[\w./-]+\.urdf", cell)}
+
+
+def test_the_table_of_arms_is_the_recipes():
+    assert table_models() == {Path(yaml.safe_load(text)["robot"]["model"]).name for _, text in ARM_RECIPES}
+
+
+@pytest.mark.parametrize("label, text", ARM_RECIPES, ids=[label for label, _ in ARM_RECIPES])
+def test_each_recipe_runs_as_written_or_is_refused_in_one_line(label, text):
+    """The recipe alone (model, frame, start pose): every per-joint and
+    per-parameter default sized to the arm (K1 and dM1 per joint, the
+    estimate, its box and the estimator's gain per uncertain parameter) and
+    0.2 s simulated; the two arms the project refuses say why in one line."""
+    scenario = drake_anc.load_scenario(data=text + "duration: 0.2\n")
+    refused = next((words for arm, words in REFUSED.items() if label.startswith(arm)), None)
+    if refused is not None:
+        with pytest.raises(ScenarioError, match=refused) as e:
+            drake_anc.resolve(scenario)
+        assert "\n" not in str(e.value)
+        return
+    resolved = drake_anc.resolve(scenario, warn=False)
+    n, m = resolved.robot.n, resolved.robot.chain.num_parameters
+    c, kp = resolved.controller, resolved.scenario.robot.kinematic_parameters
+    assert n == len(yaml.safe_load(text)["robot"]["initial_positions"]) and m >= 4
+    assert (len(c.K1), len(c.robust_bound)) == (n, n)
+    assert [len(v) for v in (kp.initial_estimate, kp.lower, kp.upper, c.estimator.gain)] == [m] * 4
+    assert any(note.startswith("controller: K1 = ") for note in resolved.notes)
+    result = drake_anc.simulate(resolved)
+    assert not result.diverged, result.divergence
+    assert result.simulated_time == pytest.approx(0.2)
+    assert np.all(np.isfinite(result.logs["tau"]))
 
 
 @pytest.mark.slow
