@@ -225,3 +225,20 @@ def test_the_app_refuses_an_impossible_model_in_one_line_exit_2(capsys, tmp_path
     assert code == EXIT_BAD_INPUT, err
     assert_one_line(err, "robot.model", words)
     assert not (tmp_path / "d.dot").exists()
+
+
+def test_a_study_of_a_five_joint_arm_exits_2_and_writes_nothing(capsys, tmp_path):
+    """Before: three misleading size errors, then exit 4 with a study folder
+    written (a sweep over the arm's runs, each raising)."""
+    from app_support import assert_one_line, run_here, write_study
+    from drake_anc.cli.common import EXIT_BAD_INPUT
+    (tmp_path / "arm.urdf").write_text(arm_urdf(joints=5))
+    (tmp_path / "arm.yaml").write_text(f"robot: {{model: {tmp_path / 'arm.urdf'}, end_effector_frame: l5, "
+                                       f"initial_positions: {[0.1] * 5}}}\n")
+    study = write_study(tmp_path, "name: five\nbase_scenario: arm.yaml\noverrides: {duration: 0.2}\n"
+                                  "steady_after: 0.1\ngrid:\n  robot.payload_mass: [0.0, 1.5]\n")
+    out = tmp_path / "sweep"
+    code, _, err = run_here(capsys, "sweep", "--study", study, "--out", out, "--workers", "0", "--quiet")
+    assert code == EXIT_BAD_INPUT, err
+    assert_one_line(err, "robot.model", "has 5 joint(s) on the chain to 'l5'", "needs at least 6")
+    assert not out.exists()
