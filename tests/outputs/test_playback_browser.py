@@ -289,6 +289,20 @@ def changed(a, b, threshold=24):
     return np.abs(a.astype(int) - b.astype(int)).max(axis=2) > threshold
 
 
+def test_without_the_browser_these_tests_skip_saying_why_and_fail_under_ci(monkeypatch, tmp_path):
+    """What the README says of these tests (issue 16, item 10: it did not say
+    that they need Chromium, and they skipped without it), as they do it."""
+    readme = (REPO / "README.md").read_text()
+    assert str(CHROMIUM) in readme and "apt-get install chromium" in readme and "`CI=true`" in readme
+    monkeypatch.setattr(sys.modules[__name__], "CHROMIUM", tmp_path / "chromium")
+    monkeypatch.delenv("CI", raising=False)
+    with pytest.raises(pytest.skip.Exception, match=f"{tmp_path / 'chromium'} is absent"):
+        require_browser()
+    monkeypatch.setenv("CI", "true")
+    with pytest.raises(pytest.fail.Exception, match="and CI is set: .ci/run must install it"):
+        require_browser()
+
+
 def test_page_has_no_console_errors_or_uncaught_exceptions(page_visit):
     print(page_messages(page_visit))  # so warnings are on record too (pytest -rP)
     assert not page_visit.errors, page_messages(page_visit)
