@@ -299,8 +299,9 @@ def test_without_the_browser_these_tests_skip_saying_why_and_fail_under_ci(monke
     with pytest.raises(pytest.skip.Exception, match=f"{tmp_path / 'chromium'} is absent"):
         require_browser()
     monkeypatch.setenv("CI", "true")
-    with pytest.raises(pytest.fail.Exception, match="and CI is set: .ci/run must install it"):
+    with pytest.raises(BaseException) as outcome:  # a skip here must fail this test, not skip it
         require_browser()
+    assert outcome.type is pytest.fail.Exception and "and CI is set: .ci/run must install it" in str(outcome.value)
 
 
 def test_page_has_no_console_errors_or_uncaught_exceptions(page_visit):
