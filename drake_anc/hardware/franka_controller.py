@@ -30,7 +30,7 @@ from ..resolution.sampling import weight_loop_warning
 from .controller_side import ControllerNode, ControllerSideConfig, controller_period, fixed_rate_scenario
 from .errors import SetupError
 from .franka_driver import KD, NDOF, PERIOD, FrankaDriverConfig, franka_scenario
-from .messages import JointStatus, MessageError, decode_pose, encode_command, sample_index, status_size
+from .messages import JointStatus, MessageError, decode_pose, encode_command, fingerprint, sample_index, status_size
 from .mocap import ClockAlignment
 from .start_checks import check_fresh_start, check_resume_position
 
@@ -60,7 +60,7 @@ REST_HOLD_TIME = 0.1
 FRANKA_COUNTERS = ("poses", "old_pose", "duplicate_pose", "status_before_pose", "rests", "rest_updates", "resumes",
                    "clipped_commands", "stale_status")
 
-_FP_STATUS = lcmt_panda_status._get_packed_fingerprint()
+_FP_STATUS = fingerprint(lcmt_panda_status)
 
 
 @dataclass(frozen=True)

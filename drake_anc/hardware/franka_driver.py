@@ -31,6 +31,7 @@ from ..station import make_station
 from ..station.drives import low_pass_gain
 from ..station.robot_station import GravityTorque
 from .errors import SetupError
+from .messages import fingerprint
 from .robot_side import CommandInbox, InlinePump, RealTimePacer, path_positions, show_path
 from .telemetry import RobotTelemetry
 
@@ -70,8 +71,8 @@ REFLEXES = ("torque_limit", "joint_position_limit", "joint_velocity_limit", "col
 COUNTERS = ("received", "undecodable", "overflow", "replaced", "expired", "command_ticks", "damping_ticks",
             "answered_ticks")
 
-_FP_STATUS = lcmt_panda_status._get_packed_fingerprint()
-_FP_SCOPE = lcmt_scope._get_packed_fingerprint()
+_FP_STATUS = fingerprint(lcmt_panda_status)
+_FP_SCOPE = fingerprint(lcmt_scope)
 
 
 # ---------------------------------------------------------------- the PC's clock and jitter

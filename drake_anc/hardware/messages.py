@@ -26,9 +26,16 @@ ROBOT_MODE_MOVE = lcmt_panda_status.kMove
 ROBOT_MODE_BRAKING = lcmt_panda_status.kReflex
 ROBOT_MODE_ENDED = lcmt_panda_status.kUserStopped
 
-_FP_COMMAND = lcmt_panda_command._get_packed_fingerprint()
-_FP_STATUS = lcmt_panda_status._get_packed_fingerprint()
-_FP_SCOPE = lcmt_scope._get_packed_fingerprint()
+
+def fingerprint(lcmtype) -> bytes:
+    """The 8 bytes every encoded ``lcmtype`` message begins with: LCM's
+    hash of the type, packed (the generated code's own, which caches it)."""
+    return lcmtype._get_packed_fingerprint()
+
+
+_FP_COMMAND = fingerprint(lcmt_panda_command)
+_FP_STATUS = fingerprint(lcmt_panda_status)
+_FP_SCOPE = fingerprint(lcmt_scope)
 
 #: Why the robot side refuses a command, in the order they are checked.
 REJECT_REASONS = ("undecodable", "wrong_mode", "wrong_size", "non_finite", "over_limit", "future", "duplicate",

@@ -22,11 +22,11 @@ from drake import lcmt_scope
 
 from ..resolution.bench import ResolvedSensor
 from ..station.pose_sensor import SensorTables, noisy_sample
-from .messages import Channels, MessageError, encode_pose
+from .messages import Channels, MessageError, encode_pose, fingerprint
 
 log = logging.getLogger("drake_anc.hardware.mocap")
 
-_FP_SCOPE = lcmt_scope._get_packed_fingerprint()
+_FP_SCOPE = fingerprint(lcmt_scope)
 
 #: A ground-truth quaternion whose norm is further than this from 1 is refused.
 UNIT_TOLERANCE = 1e-6

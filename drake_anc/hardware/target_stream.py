@@ -15,7 +15,7 @@ import numpy as np
 from drake import lcmt_scope
 
 from ..controller.target_filter import NO_STAMP, TARGET_SIZE, target_vector
-from .messages import MessageError
+from .messages import MessageError, fingerprint
 
 __all__ = ["TARGET_SUFFIX", "target_channel", "encode_target", "decode_target", "TargetSubscriber",
            "target_subscriber", "RESTART", "QUATERNION_TOLERANCE"]
@@ -27,7 +27,7 @@ QUATERNION_TOLERANCE = 1e-3
 #: A stamp this much (s) older than the newest is a sender that restarted its clock.
 RESTART = 1.0
 
-_FP_SCOPE = lcmt_scope._get_packed_fingerprint()
+_FP_SCOPE = fingerprint(lcmt_scope)
 
 
 def target_channel(prefix: str = "PANDA") -> str:
