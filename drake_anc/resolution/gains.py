@@ -331,14 +331,42 @@ def fit_gains(robot, positions, *, robust_bound=None, budget=None, reference=Non
     ref = reference if reference is not None else section_v_reference()
     B = float(budget) if budget is not None else ref.budget
     loop = arm_loop(robot, positions)
-    n, M, D = robot.n, loop.M, loop.damping
     notes = []
-    plant_alone = float(np.max(_lambda_max(M, D)))
-    target = B
+    plant_alone = float(np.max(_lambda_max(loop.M, loop.damping)))
+    target = _fitted_budget(B, plant_alone, notes)
+    K1 = _fitted_K1(ref, loop, target, plant_alone, notes)
+    bound = _fitted_robust_bound(ref, K1, robust_bound, notes)
+    eps = _fitted_epsilon(ref, loop, K1, bound, target, notes)
+    stiffness = loop_stiffness(loop, K1, bound, eps)
+    reached, where = float(np.max(stiffness)), int(np.argmax(stiffness))
+    explanation = (f"K1 = [{', '.join(_short(k) for k in K1)}], dM1 = [{', '.join(_short(b) for b in bound)}], "
+                   f"eps1 = {_short(eps)} chosen so that lambda_max"
+                   f"(M^-1 (D + K1 + 2 ku dM1^2/eps1)) along the path <= {_rate(target)} 1/s "
+                   + ("(PUMA Section V's)" if target == B else f"(Section V's {_rate(B)} plus the damping's)")
+                   + f": {_rate(reached)} 1/s at configuration {where + 1} of {len(loop.M)}"
+                   + ("; " + "; ".join(notes) if notes else ""))
+    return FittedGains(K1=K1, robust_bound=bound, robust_epsilon=float(eps), max_eigenvalue=reached, budget=target,
+                       explanation=explanation)
+
+
+def _fitted_budget(B, plant_alone, notes) -> float:
+    """The bound :func:`fit_gains` fits to: ``B``, unless the model's joint
+    damping alone (``plant_alone``, its ``lambda_max``) takes more than half
+    of it; then ``plant_alone`` plus half ``B`` (no gains can make the loop
+    softer than the plant itself)."""
     if plant_alone > 0.5 * B:
-        target = plant_alone + 0.5 * B
         notes.append(f"the model's joint damping alone gives {_rate(plant_alone)} 1/s ({plant_alone / B:.2g}x "
                      f"Section V's {_rate(B)}), so the gains may add half of that budget")
+        return plant_alone + 0.5 * B
+    return B
+
+
+def _fitted_K1(ref, loop, target, plant_alone, notes) -> np.ndarray:
+    """``K1`` per joint: the paper's scaled with the joint's effective inertia
+    at the start where it is below the PUMA's lightest joint's; then, if ``D
+    + K1`` alone is past ``target``, scaled down until ``D + K1`` leaves half
+    the room above ``D`` to the robust slope."""
+    M, D, n = loop.M, loop.damping, loop.damping.size
     inertia = effective_inertia(M[0])
     K1_paper = float(np.max(ref.K1))
     K1 = np.array([_round_sig(K1_paper * min(1.0, m / ref.inertia)) for m in inertia])
@@ -351,16 +379,31 @@ def fit_gains(robot, positions, *, robust_bound=None, budget=None, reference=Non
         factor = _largest_slope_scale(M, D, K1, 0.5 * (target + plant_alone))  # D + factor K1 takes half the room
         K1 = np.array([_round_sig(k * min(1.0, factor)) for k in K1])
         notes.append(f"K1 then scaled down (D + K1 alone gave {_rate(alone)} 1/s)")
-    if robust_bound is None:  # dM1 with sqrt(K1): each joint's robust slope in proportion to its K1, as Section V's
-        dM1_paper = float(np.max(ref.robust_bound))
-        bound = np.array([_round_sig(dM1_paper * math.sqrt(k / K1_paper), digits=3) for k in K1])
-        if np.any(bound < dM1_paper):
-            notes.append(f"dM1 scaled with sqrt(K1 / {_short(K1_paper)}) (each joint's robust slope in proportion "
-                         f"to its K1, as Section V's)")
-    else:
-        bound = _per_joint(robust_bound, n, "controller.robust_bound")
+    return K1
+
+
+def _fitted_robust_bound(ref, K1, robust_bound, notes) -> np.ndarray:
+    """``dM1`` per joint: ``robust_bound`` if given, else the paper's times
+    ``sqrt(K1_i / K1_paper)``, so that each joint's robust slope is in
+    proportion to its ``K1`` as in Section V."""
+    if robust_bound is not None:
+        return _per_joint(robust_bound, K1.size, "controller.robust_bound")
+    K1_paper = float(np.max(ref.K1))
+    dM1_paper = float(np.max(ref.robust_bound))
+    bound = np.array([_round_sig(dM1_paper * math.sqrt(k / K1_paper), digits=3) for k in K1])
+    if np.any(bound < dM1_paper):
+        notes.append(f"dM1 scaled with sqrt(K1 / {_short(K1_paper)}) (each joint's robust slope in proportion "
+                     f"to its K1, as Section V's)")
+    return bound
+
+
+def _fitted_epsilon(ref, loop, K1, bound, target, notes) -> float:
+    """``eps1``: the paper's unless the robust slope ``2 ku dM1^2 / eps1``
+    must be smaller for ``lambda_max(M^-1 (D + K1 + slope)) <= target`` at
+    every configuration; then the smallest ``eps1`` that keeps it (rounded
+    up to two figures); inf when no slope fits."""
     c = robust_slope(bound, 1.0)  # slope = c / eps1
-    u = _largest_slope_scale(M, D + K1, c, target)
+    u = _largest_slope_scale(loop.M, loop.damping + K1, c, target)
     eps = ref.robust_epsilon
     if u is None or u <= 0.0:
         eps = math.inf
@@ -368,16 +411,7 @@ def fit_gains(robot, positions, *, robust_bound=None, budget=None, reference=Non
         eps = _round_sig(1.0 / u, up=True)
         notes.append(f"eps1 raised from the paper's {_short(ref.robust_epsilon)} (the ultimate bound (35) grows "
                      f"with eps1)")
-    stiffness = loop_stiffness(loop, K1, bound, eps)
-    reached, where = float(np.max(stiffness)), int(np.argmax(stiffness))
-    explanation = (f"K1 = [{', '.join(_short(k) for k in K1)}], dM1 = [{', '.join(_short(b) for b in bound)}], "
-                   f"eps1 = {_short(eps)} chosen so that lambda_max"
-                   f"(M^-1 (D + K1 + 2 ku dM1^2/eps1)) along the path <= {_rate(target)} 1/s "
-                   + ("(PUMA Section V's)" if target == B else f"(Section V's {_rate(B)} plus the damping's)")
-                   + f": {_rate(reached)} 1/s at configuration {where + 1} of {len(M)}"
-                   + ("; " + "; ".join(notes) if notes else ""))
-    return FittedGains(K1=K1, robust_bound=bound, robust_epsilon=float(eps), max_eigenvalue=reached, budget=target,
-                       explanation=explanation)
+    return eps
 
 
 def stiffness_warning(robot, positions, K1, robust_bound, robust_epsilon, *, budget=None, factor=WARNING_FACTOR,
