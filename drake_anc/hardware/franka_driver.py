@@ -218,6 +218,144 @@ class _Layout:
         self.size = start + 2 * n + len(COUNTERS)
 
 
+class ControlChecks:
+    """What ends the control loop in a tick, besides a command the driver
+    refuses (:data:`END_REASONS`): the Control's reflexes on the state it is
+    about to send (a joint beyond its position or velocity limit, an
+    external torque over the collision threshold), then libfranka's
+    ``spinControl`` on the callback's torque (finite; low-pass filtered and
+    rate-limited against the last ``tau_J_d``, :meth:`drive`, and then
+    within the torque limits).  Each check returns ``(reason, joint,
+    value)``, or None to go on."""
+
+    def __init__(self, *, torque_limits, torque_rate_limits, low_pass_hz: float, period: float, joint_lower,
+                 joint_upper, velocity_limits, collision_threshold: float):
+        n = NDOF
+        self._limit = np.broadcast_to(np.asarray(torque_limits, dtype=float), (n,)).copy()
+        self._step = np.broadcast_to(np.asarray(torque_rate_limits, dtype=float), (n,)) * period
+        self._a = low_pass_gain(float(low_pass_hz), period)
+        self._lower = np.asarray(joint_lower, dtype=float)
+        self._upper = np.asarray(joint_upper, dtype=float)
+        self._vmax = np.asarray(velocity_limits, dtype=float)
+        self._collision = float(collision_threshold)
+
+    def drive(self, y, u):
+        """libfranka's ``lowpassFilter`` then ``limitRate`` of the callback's
+        torque ``u`` against the last ``tau_J_d`` ``y`` (control_loop.cpp:
+        spinControl), before the Control: the station's ``ArmDrives.drive``
+        without its clip."""
+        z = u if self._a == 1.0 else y + self._a * (u - y)
+        return np.minimum(np.maximum(z, y - self._step), y + self._step)
+
+    def state(self, q, v, external):
+        """The Control's reflex on the state it is about to send, or None."""
+        below, above = q < self._lower, q > self._upper
+        if (below | above).any():
+            j = int(np.argmax(below | above))
+            return "joint_position_limit", j, float(q[j])
+        fast = np.abs(v) > self._vmax
+        if fast.any():
+            j = int(np.argmax(fast))
+            return "joint_velocity_limit", j, float(v[j])
+        hit = np.abs(external) > self._collision
+        if hit.any():
+            j = int(np.argmax(hit))
+            return "collision", j, float(external[j])
+        return None
+
+    def torque(self, y, tau):
+        """libfranka's ``checkFinite`` of the callback's torque ``tau``, then
+        the Control's torque limits on it filtered and rate-limited from the
+        last ``tau_J_d`` ``y``; None: the drives take it."""
+        if not np.isfinite(tau).all():
+            joint = int(np.argmin(np.isfinite(tau)))
+            return "non_finite", joint, float(tau[joint])
+        z = self.drive(y, tau)
+        over = np.abs(z) > self._limit
+        if over.any():
+            joint = int(np.argmax(np.abs(z) / self._limit))
+            return "torque_limit", joint, float(z[joint])
+        return None
+
+
+class CommandIntake:
+    """The driver's command in one tick (``DoTorqueControl``,
+    franka_driver.cc:619-677), kept in the loop's state vector ``x``
+    (:class:`_Layout`: the held command, the counters): the messages
+    received since the last tick polled and the newest decodable one held
+    (:meth:`poll`), then the torque of the held command, or of none
+    (:meth:`torque`).  ``expire_us``: the driver's ``--expire_sec`` in us;
+    ``remove_gravity``: ``--remove_gravity_compensation``; ``inbox``: the
+    command channel's :class:`~.robot_side.CommandInbox` (or None);
+    ``telemetry``: where each new command's arrival goes (or None)."""
+
+    def __init__(self, layout: _Layout, expire_us: int, remove_gravity: bool, inbox: Optional[CommandInbox],
+                 telemetry: Optional[RobotTelemetry]):
+        self._x, self.expire_us, self._remove_gravity = layout, int(expire_us), bool(remove_gravity)
+        self._inbox, self._telemetry = inbox, telemetry
+
+    def poll(self, x, extra, wall, published):
+        """The last decodable message received since the last tick, by
+        ``published`` (monotonic s), and its arrival time, or ``(None,
+        None)``; counts them.  ``extra``: raw messages received too, at
+        ``wall``, after the inbox's (the loop's ``messages`` input)."""
+        L = self._x
+        messages, dropped = [], 0
+        if self._inbox is not None:
+            messages, dropped = self._inbox.drain(until=published)
+        if extra:
+            messages = messages + [(m, wall) for m in extra]
+        x[L.counters["overflow"]] += dropped
+        newest, arrival = None, None
+        for payload, arrived in messages:
+            x[L.counters["received"]] += 1
+            decoded = decode_franka_command(payload)
+            if decoded is None:
+                x[L.counters["undecodable"]] += 1
+                continue
+            x[L.counters["replaced"]] += 1
+            newest, arrival = decoded, arrived
+        return newest, arrival
+
+    def torque(self, x, message, arrival, wall, now, t, v, g):
+        """``(tau, None)``: the callback's torque of tick ``t`` (s) from the
+        newest ``message`` (None: none came) or the held command, the held
+        one updated in ``x``; ``(None, end)``: a new command the driver's
+        checks refuse.  A command whose ``utime`` is more than ``expire_us``
+        from the wall clock ``now`` (us) is dropped; with none, gravity
+        compensation and damping ``-kd v``; with ``remove_gravity``, the
+        command less ``g``."""
+        L = self._x
+        if message is not None:
+            cmd_utime, cmd_torque = int(message.utime), None
+        elif x[L.has_cmd]:
+            cmd_utime, cmd_torque = int(x[L.cmd_utime]), x[L.cmd_tau].copy()
+        else:
+            cmd_utime = None
+        if cmd_utime is not None and abs(now - cmd_utime) > self.expire_us:  # (:630-636)
+            log.warning("robot: t = %.4f s: Torque command expiration! Engaging gravity compensation and damping "
+                        "controller. (its utime is %.1f ms from the wall clock)", t, (now - cmd_utime) * 1e-3)
+            x[L.counters["expired"]] += 1
+            cmd_utime = message = None
+        if cmd_utime is None:  # gravity compensation and damping (:645-652)
+            x[L.has_cmd], x[L.cmd_utime] = 0, -1
+            x[L.counters["damping_ticks"]] += 1
+            return -KD * v, None
+        if message is not None:
+            failed = _failed_check(message)
+            if failed is not None:  # DRAKE_THROW_UNLESS (:655-660)
+                return None, ("wrong_command", -1, float(failed))
+            cmd_torque = np.asarray(message.joint_torque, dtype=float)
+            if self._telemetry is not None:
+                self._telemetry.applied.append((cmd_utime, arrival, wall))
+        x[L.has_cmd], x[L.cmd_utime], x[L.cmd_tau] = 1, cmd_utime, cmd_torque
+        tau = cmd_torque.copy()
+        if self._remove_gravity:  # the flag's documented meaning: the command includes gravity (:666-677)
+            tau = tau - g
+        x[L.counters["command_ticks"]] += 1
+        return tau, None
+
+
 class FrankaTorqueLoop(LeafSystem):
     """drake-franka-driver's ``DoTorqueControl`` in libfranka's control loop,
     against the Control's checks, one tick per ``period`` (module docstring).
@@ -287,20 +425,17 @@ class FrankaTorqueLoop(LeafSystem):
         n = self._n = NDOF
         self._lcm, self._channels = lcm, channels
         self._period = float(period)
-        self._limit = np.broadcast_to(np.asarray(torque_limits, dtype=float), (n,)).copy()
-        self._step = np.broadcast_to(np.asarray(torque_rate_limits, dtype=float), (n,)) * self._period
-        self._a = low_pass_gain(float(low_pass_hz), self._period)
+        self._checks = ControlChecks(torque_limits=torque_limits, torque_rate_limits=torque_rate_limits,
+                                     low_pass_hz=low_pass_hz, period=self._period, joint_lower=joint_lower,
+                                     joint_upper=joint_upper, velocity_limits=velocity_limits,
+                                     collision_threshold=collision_threshold)
         self._gravity = gravity
-        self._lower = np.asarray(joint_lower, dtype=float)
-        self._upper = np.asarray(joint_upper, dtype=float)
-        self._vmax = np.asarray(velocity_limits, dtype=float)
         self.expire_us = int(float(expire_sec) * 1e6)  # static_cast<uint32_t>(FLAGS_expire_sec * 1e6)
-        self._remove_gravity = bool(remove_gravity_compensation)
-        self._collision = float(collision_threshold)
         self._clock, self._jitter = clock, jitter
         self._inbox, self._pacer, self._telemetry = inbox, pacer, telemetry
         self._q_d = np.zeros(n) if start_positions is None else np.asarray(start_positions, dtype=float).copy()
         self._x = _Layout(n)
+        self._intake = CommandIntake(self._x, self.expire_us, remove_gravity_compensation, inbox, telemetry)
         x0 = np.zeros(self._x.size)
         x0[self._x.cmd_utime] = x0[self._x.prev_utime] = -1
         self._joint_state = self.DeclareVectorInputPort("joint_state", 2 * n)
@@ -346,12 +481,9 @@ class FrankaTorqueLoop(LeafSystem):
         return END_REASONS[int(x[self._x.reason])], (joint if joint >= 0 else None), float(x[self._x.value])
 
     def drive(self, y, u):
-        """libfranka's ``lowpassFilter`` then ``limitRate`` of the callback's
-        torque ``u`` against the last ``tau_J_d`` ``y`` (control_loop.cpp:
-        spinControl), before the Control: the station's ``ArmDrives.drive``
-        without its clip."""
-        z = u if self._a == 1.0 else y + self._a * (u - y)
-        return np.minimum(np.maximum(z, y - self._step), y + self._step)
+        """libfranka's filter and rate limiter of the callback's torque ``u``
+        against the last ``tau_J_d`` ``y`` (:meth:`ControlChecks.drive`)."""
+        return self._checks.drive(y, u)
 
     # ------------------------------------------------------------ outputs
 
@@ -385,7 +517,7 @@ class FrankaTorqueLoop(LeafSystem):
         q, v = joint_state[:n], joint_state[n:]
         x[L.tick] += 1
         external = self._external.Eval(context)
-        end = self._state_reflex(q, v, external)
+        end = self._checks.state(q, v, external)
         if end is not None:  # the state says kReflex: libfranka throws before calling back
             return self._end(state, x, end, t, v)
         # DoTorqueControl: PublishRobotState(state) (franka_driver.cc:619)
@@ -405,45 +537,14 @@ class FrankaTorqueLoop(LeafSystem):
         # while (lcm_.handleTimeout(0) > 0) {} (:622), taken as instantaneous: every message received
         # before the status went out, in order (an answer to this status waits for the next tick);
         # HandleCommandMessage keeps the last one (:687); nothing else resets the held one.
-        message, arrival = self._poll(context, x, wall, published)
-        if message is not None:
-            cmd_utime, cmd_torque = int(message.utime), None
-        elif x[L.has_cmd]:
-            cmd_utime, cmd_torque = int(x[L.cmd_utime]), x[L.cmd_tau].copy()
-        else:
-            cmd_utime = None
-        now = self._clock(offset)
-        if cmd_utime is not None and abs(now - cmd_utime) > self.expire_us:  # (:630-636)
-            log.warning("robot: t = %.4f s: Torque command expiration! Engaging gravity compensation and damping "
-                        "controller. (its utime is %.1f ms from the wall clock)", t, (now - cmd_utime) * 1e-3)
-            x[L.counters["expired"]] += 1
-            cmd_utime = message = None
-        if cmd_utime is None:  # gravity compensation and damping (:645-652)
-            x[L.has_cmd], x[L.cmd_utime] = 0, -1
-            tau = -KD * v
-            x[L.counters["damping_ticks"]] += 1
-        else:
-            if message is not None:
-                failed = _failed_check(message)
-                if failed is not None:  # DRAKE_THROW_UNLESS (:655-660)
-                    return self._end(state, x, ("wrong_command", -1, float(failed)), t, v)
-                cmd_torque = np.asarray(message.joint_torque, dtype=float)
-                if self._telemetry is not None:
-                    self._telemetry.applied.append((cmd_utime, arrival, wall))
-            x[L.has_cmd], x[L.cmd_utime], x[L.cmd_tau] = 1, cmd_utime, cmd_torque
-            tau = cmd_torque.copy()
-            if self._remove_gravity:  # the flag's documented meaning: the command includes gravity (:666-677)
-                tau = tau - g
-            x[L.counters["command_ticks"]] += 1
+        extra = self._messages.Eval(context) if self._messages.HasValue(context) else None
+        message, arrival = self._intake.poll(x, extra, wall, published)
+        tau, end = self._intake.torque(x, message, arrival, wall, self._clock(offset), t, v, g)
         # libfranka's spinControl: lowpassFilter, limitRate, checkFinite; then the Control.
-        if not np.isfinite(tau).all():
-            joint = int(np.argmin(np.isfinite(tau)))
-            return self._end(state, x, ("non_finite", joint, float(tau[joint])), t, v)
-        z = self.drive(y, tau)
-        over = np.abs(z) > self._limit
-        if over.any():
-            joint = int(np.argmax(np.abs(z) / self._limit))
-            return self._end(state, x, ("torque_limit", joint, float(z[joint])), t, v)
+        if end is None:
+            end = self._checks.torque(y, tau)
+        if end is not None:
+            return self._end(state, x, end, t, v)
         answered = bool(x[L.has_cmd]) and x[L.cmd_utime] == x[L.prev_utime]
         self._push_answered(x, answered)
         if answered:
@@ -454,28 +555,6 @@ class FrankaTorqueLoop(LeafSystem):
                                                                            robot_utime))
         return self._done(state, x, utime, wall, lateness, mode=int(x[L.has_cmd]))
 
-    def _poll(self, context, x, wall, published):
-        """The last decodable message received since the last tick, by
-        ``published`` (monotonic s), and its arrival time, or ``(None,
-        None)``; counts them."""
-        L = self._x
-        messages, dropped = [], 0
-        if self._inbox is not None:
-            messages, dropped = self._inbox.drain(until=published)
-        if self._messages.HasValue(context):
-            messages = messages + [(m, wall) for m in self._messages.Eval(context)]
-        x[L.counters["overflow"]] += dropped
-        newest, arrival = None, None
-        for payload, arrived in messages:
-            x[L.counters["received"]] += 1
-            decoded = decode_franka_command(payload)
-            if decoded is None:
-                x[L.counters["undecodable"]] += 1
-                continue
-            x[L.counters["replaced"]] += 1
-            newest, arrival = decoded, arrived
-        return newest, arrival
-
     def _push_answered(self, x, answered: bool):
         L = self._x
         i = L.ring_start + int(x[L.ring_pos])
@@ -484,22 +563,6 @@ class FrankaTorqueLoop(LeafSystem):
         x[i] = value
         x[L.ring_pos] = (x[L.ring_pos] + 1) % SUCCESS_WINDOW
         x[L.ring_count] = min(SUCCESS_WINDOW, x[L.ring_count] + 1)
-
-    def _state_reflex(self, q, v, external):
-        """The Control's reflex on the state it is about to send, or None."""
-        below, above = q < self._lower, q > self._upper
-        if (below | above).any():
-            j = int(np.argmax(below | above))
-            return "joint_position_limit", j, float(q[j])
-        fast = np.abs(v) > self._vmax
-        if fast.any():
-            j = int(np.argmax(fast))
-            return "joint_velocity_limit", j, float(v[j])
-        hit = np.abs(external) > self._collision
-        if hit.any():
-            j = int(np.argmax(hit))
-            return "collision", j, float(external[j])
-        return None
 
     def _end(self, state, x, end, t, v):
         """The control loop's exception: the driver's catch (franka_driver.cc:317-329)."""
