@@ -138,10 +138,17 @@ class ControllerSideConfig:
     resume_tolerance: float = 0.05  # m, resume
 
 
-class ControllerNode:
-    """The controller side on one DrakeLcm (module docstring).  Subscribes on
+class ControllerNodeBase:
+    """What the controller side does on either protocol, on one DrakeLcm:
+    the scenario it runs and its diagram (:class:`~.controller_step.ControllerStep`),
+    the checkpoint, refusals and failures, the origin of its time, the
+    sequence of the robot's samples (a repeat, an older one, the spacing,
+    the missed ones), :meth:`spin` and the report.  Subscribes on
     construction; LCM's handlers run the updates (from :meth:`spin`, or, in
-    one process over ``memq://``, from whoever pumps that DrakeLcm).
+    one process over ``memq://``, from whoever pumps that DrakeLcm).  A
+    protocol gives its receive (``_subscribe``) and its update:
+    :class:`ControllerNode` (this package's robot side) and
+    ``franka_controller.FrankaControllerNode`` (drake-franka-driver's).
 
     After a refusal (``refused``) or a non-finite torque (``failed``) the
     node ignores everything; :meth:`kill` makes it ignore everything too (a
@@ -179,7 +186,6 @@ class ControllerNode:
         self.last_command = None  # the payload of the last command, republished for a duplicate status
         self.last_receive = None  # when the last answered status arrived (monotonic s)
         self.last_answered = None  # (status, pose) of the last update, for the final checkpoint
-        self.adaptation_held = False  # the robot brakes: the adaptive laws are held
         self.robot_ended: Optional[float] = None  # the task time of the robot's last status (its run is over)
         self.robot_lost: Optional[str] = None  # why the robot counts as gone (silent without ending its run)
         self.no_status: Optional[str] = None  # what arrived instead, when no status came within start_timeout
@@ -198,9 +204,8 @@ class ControllerNode:
         return scenario, note, resolve(scenario)
 
     def _subscribe(self):
-        """The receive (this protocol's: a status and its pose of the same ``utime``)."""
-        self.pairing = StatusPairing(self.lcm, self.config.channels, self.records.counts, on_pair=self._on_pair,
-                                     on_end=self._on_end, on_error=self._fail, active=lambda: self.active)
+        """The protocol's receive: its handlers, on ``self.lcm``, as ``self.pairing``."""
+        raise NotImplementedError
 
     @property
     def counts(self):
@@ -251,14 +256,7 @@ class ControllerNode:
         self.refused = message
         log.error("controller: %s: %s", "stopped" if started else "refusing to start", message)
 
-    def _start(self, status, pose) -> bool:
-        """The start-up checks (module docstring) on the first status; True to go on."""
-        problem = check_first_status(status, pose, self.robot.n, self.period)
-        if problem is None and self.resume is not None:
-            problem = check_resume(status, pose, self.resume, self.config)
-        elif problem is None:
-            problem = check_fresh_start(status, pose, self.robot, self.config)
-        return self._begin(problem, pose, sample_index(status.utime, self.period), "t =")
+    # ------------------------------------------------------------ the start and the sequence of samples
 
     def _begin(self, problem, pose, k, clock: str) -> bool:
         """After the start-up checks (``problem``, None if they passed): the
@@ -276,7 +274,105 @@ class ControllerNode:
             self.k_origin = k
         return True
 
+    def _next_sample(self, k) -> bool:
+        """Sample ``k`` after the last answered: a repeat gets the last
+        command again and an older one is dropped (counted), the spacing is
+        checked (a robot at a sub-multiple of this rate: refused), missed
+        samples counted.  True to answer it."""
+        gap = k - self.k_last
+        if gap <= 0:
+            if gap == 0 and self.last_command is not None:
+                self.counts["duplicate_status"] += 1
+                self.lcm.Publish(self.config.channels.command, self.last_command)
+            else:
+                self.counts["out_of_order_status"] += 1
+            return False
+        problem = self.spacing.observe(gap)
+        if problem is not None:
+            self._refuse(problem, started=True)
+            return False
+        self.counts["missed_status"] += gap - 1
+        return True
+
+    def _missed_times(self, k):
+        """The controller's times of the samples missed between the last answered and ``k``."""
+        return [(j - self.k_origin) * self.period for j in range(self.k_last + 1, k)]
+
+    # ------------------------------------------------------------ running
+
+    def spin(self, idle_exit: float = 2.0, start_timeout: float = 0.0, should_stop=None,
+             busy_wait: bool = False) -> dict:
+        """Handles LCM until the robot ends its run (its last status), has
+        been silent for ``idle_exit`` seconds after the first update without
+        ending it (``robot_lost``), no status came within ``start_timeout``
+        (if > 0; ``no_status``), a refusal, a failure, or ``should_stop()``;
+        writes a last checkpoint; returns :meth:`report`.  ``busy_wait``:
+        poll without sleeping once started (a core kept hot, no wake-up
+        latency; costs a whole core)."""
+        start = time.monotonic()
+        while self.active and self.robot_ended is None:
+            self.lcm.HandleSubscriptions(0 if busy_wait and self.last_receive is not None else 20)
+            self._after_handle()
+            now = time.monotonic()
+            if self.last_receive is not None and now - self.last_receive > idle_exit and self.robot_ended is None:
+                t_last = (self.k_last - self.k_origin) * self.period
+                self.robot_lost = (f"no status for {idle_exit:g} s after the one of t = {t_last:.3f} s, and "
+                                   f"{self.silence}")
+                log.warning("controller: %s; stopping", self.robot_lost)
+                break
+            if self.last_receive is None and start_timeout > 0 and now - start > start_timeout:
+                self.no_status = self.pairing.arrivals()
+                break
+            if should_stop is not None and should_stop():
+                break
+        self.finish()
+        return self.report()
+
+    def _after_handle(self):
+        """After each wait for messages in :meth:`spin` (here: nothing)."""
+
+    def finish(self):
+        """A last checkpoint (of the last update), if any."""
+        if self.last_answered is not None and self.active and self.config.checkpoint:
+            self.write_checkpoint(*self.last_answered)
+
+    def telemetry_array(self) -> np.ndarray:
+        """One row ``(utime, t_rx, t_tx, t_done, cpu, ep)`` per update."""
+        return self.records.array()
+
+    def report(self) -> dict:
+        out = {**self.records.summary(), "refused": self.refused, "failed": self.failed, "rate_hz": 1.0 / self.period,
+               "robot_ended": self.robot_ended, "robot_lost": self.robot_lost}
+        if self.checkpoints.seconds:
+            out["checkpoint_write_max"] = float(max(self.checkpoints.seconds))
+        return out
+
+
+class ControllerNode(ControllerNodeBase):
+    """The controller side on this package's protocol (module docstring):
+    every status with the pose of the same ``utime`` is one update and one
+    command, a braking robot's statuses hold the adaptive laws.  Its
+    construction, refusals, :meth:`spin` and report are
+    :class:`ControllerNodeBase`'s."""
+
+    #: The robot brakes: the adaptive laws are held (module docstring).
+    adaptation_held = False
+
+    def _subscribe(self):
+        """The receive (this protocol's: a status and its pose of the same ``utime``)."""
+        self.pairing = StatusPairing(self.lcm, self.config.channels, self.records.counts, on_pair=self._on_pair,
+                                     on_end=self._on_end, on_error=self._fail, active=lambda: self.active)
+
     # ------------------------------------------------------------ the update
+
+    def _start(self, status, pose) -> bool:
+        """The start-up checks (module docstring) on the first status; True to go on."""
+        problem = check_first_status(status, pose, self.robot.n, self.period)
+        if problem is None and self.resume is not None:
+            problem = check_resume(status, pose, self.resume, self.config)
+        elif problem is None:
+            problem = check_fresh_start(status, pose, self.robot, self.config)
+        return self._begin(problem, pose, sample_index(status.utime, self.period), "t =")
 
     def _on_end(self, status):
         """The robot's last status: its run is over (ignored before the first update)."""
@@ -324,30 +420,6 @@ class ControllerNode:
             self.step.bridge(self._missed_times(k))
         return True
 
-    def _next_sample(self, k) -> bool:
-        """Sample ``k`` after the last answered: a repeat gets the last
-        command again and an older one is dropped (counted), the spacing is
-        checked (a robot at a sub-multiple of this rate: refused), missed
-        samples counted.  True to answer it."""
-        gap = k - self.k_last
-        if gap <= 0:
-            if gap == 0 and self.last_command is not None:
-                self.counts["duplicate_status"] += 1
-                self.lcm.Publish(self.config.channels.command, self.last_command)
-            else:
-                self.counts["out_of_order_status"] += 1
-            return False
-        problem = self.spacing.observe(gap)
-        if problem is not None:
-            self._refuse(problem, started=True)
-            return False
-        self.counts["missed_status"] += gap - 1
-        return True
-
-    def _missed_times(self, k):
-        """The controller's times of the samples missed between the last answered and ``k``."""
-        return [(j - self.k_origin) * self.period for j in range(self.k_last + 1, k)]
-
     def _after_publishing(self, status, pose, k, t):
         """Off the critical path: this sample's update of the adaptive
         states, held while the robot brakes (module docstring); the
@@ -364,52 +436,3 @@ class ControllerNode:
         if self.checkpoints.due(self.counts["updates"]):
             self.write_checkpoint(status, pose)
         self.last_answered = (status, pose)
-
-    # ------------------------------------------------------------ running
-
-    def spin(self, idle_exit: float = 2.0, start_timeout: float = 0.0, should_stop=None,
-             busy_wait: bool = False) -> dict:
-        """Handles LCM until the robot ends its run (its last status), has
-        been silent for ``idle_exit`` seconds after the first update without
-        ending it (``robot_lost``), no status came within ``start_timeout``
-        (if > 0; ``no_status``), a refusal, a failure, or ``should_stop()``;
-        writes a last checkpoint; returns :meth:`report`.  ``busy_wait``:
-        poll without sleeping once started (a core kept hot, no wake-up
-        latency; costs a whole core)."""
-        start = time.monotonic()
-        while self.active and self.robot_ended is None:
-            self.lcm.HandleSubscriptions(0 if busy_wait and self.last_receive is not None else 20)
-            self._after_handle()
-            now = time.monotonic()
-            if self.last_receive is not None and now - self.last_receive > idle_exit and self.robot_ended is None:
-                t_last = (self.k_last - self.k_origin) * self.period
-                self.robot_lost = (f"no status for {idle_exit:g} s after the one of t = {t_last:.3f} s, and "
-                                   f"{self.silence}")
-                log.warning("controller: %s; stopping", self.robot_lost)
-                break
-            if self.last_receive is None and start_timeout > 0 and now - start > start_timeout:
-                self.no_status = self.pairing.arrivals()
-                break
-            if should_stop is not None and should_stop():
-                break
-        self.finish()
-        return self.report()
-
-    def _after_handle(self):
-        """After each wait for messages in :meth:`spin` (this protocol: nothing)."""
-
-    def finish(self):
-        """A last checkpoint (of the last update), if any."""
-        if self.last_answered is not None and self.active and self.config.checkpoint:
-            self.write_checkpoint(*self.last_answered)
-
-    def telemetry_array(self) -> np.ndarray:
-        """One row ``(utime, t_rx, t_tx, t_done, cpu, ep)`` per update."""
-        return self.records.array()
-
-    def report(self) -> dict:
-        out = {**self.records.summary(), "refused": self.refused, "failed": self.failed, "rate_hz": 1.0 / self.period,
-               "robot_ended": self.robot_ended, "robot_lost": self.robot_lost}
-        if self.checkpoints.seconds:
-            out["checkpoint_write_max"] = float(max(self.checkpoints.seconds))
-        return out

@@ -27,7 +27,7 @@ from .. import scenario as sc
 from ..controller.command_limits import LIMIT_MARGIN
 from ..resolution import resolve, sampling_rule
 from ..resolution.sampling import weight_loop_warning
-from .controller_side import ControllerNode, ControllerSideConfig, controller_period, fixed_rate_scenario
+from .controller_side import ControllerNodeBase, ControllerSideConfig, controller_period, fixed_rate_scenario
 from .errors import SetupError
 from .franka_driver import KD, NDOF, PERIOD, FrankaDriverConfig, franka_scenario
 from .messages import JointStatus, MessageError, decode_pose, encode_command, fingerprint, sample_index, status_size
@@ -458,11 +458,11 @@ class FrankaControllerConfig(ControllerSideConfig):
     relatch_blend: float = DEFAULT_RELATCH_BLEND  # s: a resume's re-latch returns to the path over this
 
 
-class FrankaControllerNode(ControllerNode):
+class FrankaControllerNode(ControllerNodeBase):
     """The controller side on the driver's protocol (module docstring), on
     one DrakeLcm; ``clock`` stamps arrivals and sends (default
     ``time.monotonic``; tests inject one).  Otherwise as
-    :class:`~.controller_side.ControllerNode`: subscribes on construction,
+    :class:`~.controller_side.ControllerNodeBase`: subscribes on construction,
     checkpoints, refuses and fails the same way."""
 
     silence = ("control is over (drake-franka-driver sends no last status: its loop ended, by a reflex, a refused "
@@ -637,7 +637,7 @@ class FrankaControllerNode(ControllerNode):
 
     def spin(self, idle_exit: float = DEFAULT_IDLE_EXIT, start_timeout: float = 0.0, should_stop=None,
              busy_wait: bool = False) -> dict:
-        """As :meth:`ControllerNode.spin`, answering after each wait only the
+        """As :meth:`ControllerNodeBase.spin`, answering after each wait only the
         newest status that came (:class:`FrankaReceive`'s ``defer``)."""
         self.pairing.defer = True
         try:
