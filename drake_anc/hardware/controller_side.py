@@ -349,13 +349,13 @@ class ControllerNodeBase:
 
 
 class ControllerNode(ControllerNodeBase):
-    """The controller side on this package's protocol (module docstring):
-    every status with the pose of the same ``utime`` is one update and one
-    command, a braking robot's statuses hold the adaptive laws.  Its
-    construction, refusals, :meth:`spin` and report are
+    """The controller side on this package's protocol (docs/hardware.md, "The
+    controller side"): every status with the pose of the same ``utime`` is
+    one update and one command, a braking robot's statuses hold the adaptive
+    laws.  Its construction, refusals, :meth:`spin` and report are
     :class:`ControllerNodeBase`'s."""
 
-    #: The robot brakes: the adaptive laws are held (module docstring).
+    #: The robot brakes: the adaptive laws are held (docs/hardware.md, "While the robot brakes").
     adaptation_held = False
 
     def _subscribe(self):
@@ -366,7 +366,7 @@ class ControllerNode(ControllerNodeBase):
     # ------------------------------------------------------------ the update
 
     def _start(self, status, pose) -> bool:
-        """The start-up checks (module docstring) on the first status; True to go on."""
+        """The start-up checks (docs/hardware.md, "The controller side") on the first status; True to go on."""
         problem = check_first_status(status, pose, self.robot.n, self.period)
         if problem is None and self.resume is not None:
             problem = check_resume(status, pose, self.resume, self.config)
@@ -422,8 +422,8 @@ class ControllerNode(ControllerNodeBase):
 
     def _after_publishing(self, status, pose, k, t):
         """Off the critical path: this sample's update of the adaptive
-        states, held while the robot brakes (module docstring); the
-        checkpoint when due."""
+        states, held while the robot brakes (docs/hardware.md, "While the
+        robot brakes"); the checkpoint when due."""
         self.step.advance((k + 1 - self.k_origin) * self.period, hold=status.braking)
         if self.step.discrete:
             if status.braking:

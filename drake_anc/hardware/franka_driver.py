@@ -358,7 +358,8 @@ class CommandIntake:
 
 class FrankaTorqueLoop(LeafSystem):
     """drake-franka-driver's ``DoTorqueControl`` in libfranka's control loop,
-    against the Control's checks, one tick per ``period`` (module docstring).
+    against the Control's checks, one tick per ``period`` (docs/hardware.md,
+    "The Franka driver").
 
     .. pydrake_system::
 
@@ -623,9 +624,10 @@ def describe_end(reason, joint, value) -> str:
 
 @dataclass
 class FrankaDriverConfig:
-    """The options of the simulated Franka (module docstring); the driver's
-    flags keep their names (``--expire_sec``, ``--remove_gravity_compensation``,
-    ``--low_pass_freq``, ``--joint_torque_limit``)."""
+    """The options of the simulated Franka (docs/hardware.md, "The Franka
+    driver"); the driver's flags keep their names (``--expire_sec``,
+    ``--remove_gravity_compensation``, ``--low_pass_freq``,
+    ``--joint_torque_limit``)."""
 
     expire_sec: float = 0.1
     remove_gravity_compensation: bool = False
@@ -844,7 +846,7 @@ class FrankaSide:
 
 def build_franka_side(scenario, lcm, config: Optional[FrankaDriverConfig] = None, *, realtime: bool = True,
                       clock: Optional[Callable] = None, telemetry: bool = True, meshcat=None) -> FrankaSide:
-    """The simulated Franka of ``scenario`` on ``lcm`` (module docstring).
+    """The simulated Franka of ``scenario`` on ``lcm`` (docs/hardware.md, "The Franka driver").
 
     ``realtime``: pace with :class:`~.robot_side.RealTimePacer` and stamp
     with :func:`system_clock`; otherwise as fast as it goes, stamped by
