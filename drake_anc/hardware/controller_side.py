@@ -399,9 +399,10 @@ class ControllerNode(ControllerNodeBase):
         payload = encode_command(status.utime, tau)
         self.lcm.Publish(self.config.channels.command, payload)
         t_tx = time.monotonic()
+        # the reference of this sample, evaluated for the command (the update below invalidates it)
+        ep = float(np.linalg.norm(self.step.reference_position() - pose[:3]))
         self.last_command, self.k_last, self.last_receive = payload, k, t_rx
         self._after_publishing(status, pose, k, t)
-        ep = float(np.linalg.norm(self.step.reference_position() - pose[:3]))
         t_done = time.monotonic()
         self.records.record(status.utime, t_rx, t_tx, t_done, time.thread_time() - cpu0, ep, self.period)
 

@@ -568,6 +568,8 @@ class FrankaControllerNode(ControllerNodeBase):
         payload = encode_command(status.utime, tau)  # the status's wall-clock utime, echoed
         self.lcm.Publish(self.config.channels.command, payload)
         t_tx = self.clock()
+        # the reference of this sample, evaluated for the command (the update below invalidates it)
+        ep = float(np.linalg.norm(self.step.reference_position() - pose[:3]))
         self.last_command, self.k_last, self.last_receive, self.last_tau = payload, k, t_rx, tau
         if self.resting and self.step.discrete:
             self.step.advance_discrete(self._held())
@@ -577,7 +579,6 @@ class FrankaControllerNode(ControllerNodeBase):
         if self.checkpoints.due(self.counts["updates"]):
             self.write_checkpoint(status, pose)
         self.last_answered = (status, pose)
-        ep = float(np.linalg.norm(self.step.reference_position() - pose[:3]))
         self.records.record(status.utime, t_rx, t_tx, self.clock(), time.thread_time() - cpu0, ep, self.period)
 
     def _start_franka(self, status, pose, k) -> bool:

@@ -32,7 +32,7 @@ from ..station.drives import low_pass_gain
 from ..station.robot_station import GravityTorque
 from .errors import SetupError
 from .messages import fingerprint
-from .robot_side import CommandInbox, InlinePump, RealTimePacer, path_positions, show_path
+from .robot_side import CommandInbox, InlinePump, RealTimePacer, path_positions, show_path, warm_up_side
 from .telemetry import RobotTelemetry
 
 log = logging.getLogger("drake_anc.hardware.robot")
@@ -862,6 +862,8 @@ def build_franka_side(scenario, lcm, config: Optional[FrankaDriverConfig] = None
     if robot.n != NDOF:
         raise SetupError(f"--driver franka: drake-franka-driver drives {NDOF} joints (kNdof), the scenario's arm "
                          f"has {robot.n}")
+    if realtime:
+        warm_up_side(build_franka_side, scenario, cfg, PERIOD)
     station = make_station(resolved, time_step=PERIOD, meshcat=meshcat)
     if meshcat is not None:
         show_path(meshcat, resolved.scenario, station)

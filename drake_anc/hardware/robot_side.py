@@ -11,6 +11,7 @@ applied, the brake, the gravity convention) and "Messages"."""
 
 from __future__ import annotations
 
+import copy
 import json
 import logging
 import time
@@ -20,6 +21,7 @@ from typing import Dict, List, Optional
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import Rgba
+from pydrake.lcm import DrakeLcm
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, EventStatus, LeafSystem
 from pydrake.systems.lcm import LcmScopeSystem
@@ -722,6 +724,29 @@ class RobotSide:
         return out
 
 
+#: Ticks a scratch copy of a real-time side runs before the real one starts
+#: (:func:`warm_up_side`).
+WARM_UP_TICKS = 20
+
+
+def warm_up_side(build, scenario, config, period: float) -> None:
+    """Builds a side again on an in-memory LCM (``memq://``: nothing leaves
+    the process), not in real time, and runs it :data:`WARM_UP_TICKS` ticks:
+    numba's kernels loaded and the first evaluations made, so that the real
+    side's first ticks keep time (cold, its first tick took 20 ms and its
+    ninth 14 ms on the Panda: ticks a real arm never loses).
+
+    Args:
+        build: :func:`build_robot_side` or ``franka_driver.build_franka_side``.
+        scenario: the side's scenario.
+        config: the side's config (copied; its channels are kept, on the
+            scratch LCM).
+        period: the side's tick (s).
+    """
+    side = build(scenario, DrakeLcm("memq://"), copy.deepcopy(config), realtime=False, telemetry=False)
+    side.initialize().AdvanceTo(WARM_UP_TICKS * period)
+
+
 def build_robot_side(scenario, lcm, config: Optional[RobotSideConfig] = None, *, realtime: bool = True,
                      telemetry: bool = True, meshcat=None) -> RobotSide:
     """The robot side of ``scenario`` on ``lcm`` (module docstring).
@@ -737,6 +762,8 @@ def build_robot_side(scenario, lcm, config: Optional[RobotSideConfig] = None, *,
     robot = resolved.robot
     n = robot.n
     h = 1.0 / cfg.rate_hz
+    if realtime:
+        warm_up_side(build_robot_side, scenario, cfg, h)
     station = make_station(resolved, time_step=h, meshcat=meshcat)
     if meshcat is not None:
         show_path(meshcat, resolved.scenario, station)

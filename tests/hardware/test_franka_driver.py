@@ -603,3 +603,27 @@ def test_the_app_speaks_the_drivers_protocol_in_real_time_to_a_stand_in_controll
     assert len({t.utime for t in truths} & set(wall.tolist())) > 0.5 * min(len(truths), len(wall))
     np.testing.assert_allclose([np.linalg.norm(t.value[3:7]) for t in truths], 1.0, atol=1e-9)
 
+
+
+def test_a_real_time_side_is_warmed_up_on_a_scratch_copy_that_publishes_nothing(quiet, monkeypatch):
+    """Before a real-time side's first tick a scratch copy of it (its own
+    ``memq://``, not in real time) runs ``WARM_UP_TICKS`` ticks: nothing
+    reaches the real side's LCM, and the real side starts at tick 0."""
+    from drake_anc.hardware import robot_side
+    built = []
+    original = fd.build_franka_side
+
+    def spy(scenario, lcm, config=None, **kwargs):
+        side = original(scenario, lcm, config, **kwargs)
+        built.append((lcm, kwargs.get("realtime", True), side))
+        return side
+    monkeypatch.setattr(fd, "build_franka_side", spy)
+    lcm = DrakeLcm("memq://")
+    heard = []
+    lcm.Subscribe("PANDA_STATUS", heard.append)
+    side = original(quiet, lcm, fd.FrankaDriverConfig(), realtime=True, telemetry=False)
+    lcm.HandleSubscriptions(0)
+    scratch_lcm, realtime, scratch = built[0]
+    assert len(built) == 1 and not realtime and scratch_lcm is not lcm
+    assert scratch.simulator.get_context().get_time() >= robot_side.WARM_UP_TICKS * fd.PERIOD - 1e-9
+    assert heard == [] and side.simulator is None  # the real side: not started, nothing published
