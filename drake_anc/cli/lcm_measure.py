@@ -16,8 +16,11 @@ from pathlib import Path
 from .. import scenario as sc
 from ..hardware import floor
 from ..hardware.controller_side import fixed_rate_scenario
-from ..hardware.loop_measurement import (analyse, child_env, load_average, machine, markdown, plot, private_url,
-                                         ratios, run_sides, stop_processes, tracking)
+from ..hardware.errors import SetupError
+from ..hardware.franka_controller import franka_controller_scenario
+from ..hardware.loop_measurement import (analyse, child_env, franka_figures, franka_tracking, load_average, machine,
+                                         markdown, plot, private_url, ratios, run_franka_sides, run_sides,
+                                         stop_processes, tracking)
 from ..hardware.messages import status_size
 from ..outputs.files import (HeldInterrupt, OutputFolder, atomic_write_text, check_destination, default_root,
                              default_run_folder, json_safe, provenance)
@@ -46,6 +49,9 @@ def parser() -> ArgumentParser:
                        "and 5 the folder is published with what the sides wrote), 130 interrupted (nothing "
                        "written).")
     p.add_argument("--scenario", default=None, help="default: the built-in Section V")
+    p.add_argument("--driver", choices=("drake_anc", "franka"), default="drake_anc",
+                   help="the protocol: this package's robot side (default), or drake-franka-driver's (three "
+                   "processes: the controller, the motion capture, the arm; 1 kHz; a scenario with robot.sensor)")
     p.add_argument("--rate", type=positive_rate, default=1000.0, help="loop rate (Hz; default 1000)")
     p.add_argument("--duration", type=positive_seconds, default=10.0, help="simulated seconds of the loop")
     p.add_argument("--transient", type=nonnegative_seconds, default=5.0,
@@ -111,9 +117,13 @@ def _main(argv) -> int:
     controller_args = side_args(args.controller_arg, "controller", CONTROLLER_OWNED)
     check_rt_priority(args.rt_priority)
     s = load_scenario(args.scenario)
+    twin = None
+    if args.driver == "franka":
+        s.duration = args.duration
+        twin = franka_twin(s, args.rate)
     # The fixed-rate controller at the requested rate, as the controller side
     # runs it (the rate-aware robust term where the plain one would be unstable).
-    if isinstance(s.controller, sc.AdaptiveNn):
+    elif isinstance(s.controller, sc.AdaptiveNn):
         s.controller.sample_rate_hz = 0.0  # whatever rate the file says: the loop's
         try:
             s, _ = fixed_rate_scenario(s, 1.0 / args.rate)
@@ -137,7 +147,7 @@ def _main(argv) -> int:
     try:
         with OutputFolder(out, force=args.force) as folder:
             code, failed = measure_into(folder.path, args, s, robot, robot_args + rt, controller_args + rt, busy,
-                                        started, command, children)
+                                        started, command, children, twin)
             try:
                 folder.publish()
             except HeldInterrupt:
@@ -155,10 +165,25 @@ def _main(argv) -> int:
     return EXIT_OK
 
 
+def franka_twin(scenario, rate):
+    """``--driver franka``: the scenario as the controller runs it on the
+    Franka (:func:`~drake_anc.hardware.franka_controller.franka_controller_scenario`),
+    the in-diagram run's; refused (BadInput) at another rate than 1 kHz or
+    without a ``robot.sensor``."""
+    if abs(rate - 1000.0) > 1e-9:
+        raise BadInput(f"--rate: drake-franka-driver runs at 1000 Hz, got {rate:g}")
+    try:
+        twin, _ = franka_controller_scenario(scenario)
+    except SetupError as e:
+        raise BadInput(f"--scenario: {e}") from None
+    return twin
+
+
 def measure_into(folder: Path, args, scenario, robot, robot_args, controller_args, busy, started, command,
-                 children) -> tuple:
+                 children, twin=None) -> tuple:
     """The floor, the loop and the report into ``folder``; returns
-    ``(exit code, the failing side's line or None)``."""
+    ``(exit code, the failing side's line or None)``.  ``twin``: under
+    ``--driver franka``, the scenario of the in-diagram run."""
     atomic_write_text(folder / "scenario.yaml", dump_scenario(scenario))
     report = {"command": command, "started": f"{started:%Y-%m-%d %H:%M:%S}", "scenario": scenario.name,
               "rate_hz": args.rate, "duration_s": args.duration, "machine": machine(),
@@ -175,11 +200,16 @@ def measure_into(folder: Path, args, scenario, robot, robot_args, controller_arg
             problems.append(f"floor: {one_line(e)}")
     else:
         report["floor_skipped"] = "skipped (--floor-seconds 0)"
-    sides = run_sides(PROGRAMS, folder / "scenario.yaml", args.rate, args.duration, folder, robot_args,
-                      controller_args, children=children)
+    report["driver"] = args.driver
+    if twin is None:
+        sides = run_sides(PROGRAMS, folder / "scenario.yaml", args.rate, args.duration, folder, robot_args,
+                          controller_args, children=children)
+    else:
+        sides = run_franka_sides(PROGRAMS, folder / "scenario.yaml", args.duration, folder, robot_args,
+                                 controller_args, children=children)
     report["sides"] = sides
     report["load_average_end"] = load_average()  # of the loop, before the in-diagram run loads the machine
-    code, failed = side_failure(sides)
+    code, failed = side_failure(sides) if twin is None else franka_side_failure(sides)
     if failed is None and report.get("floor_skipped", "").startswith("failed"):
         code, failed = EXIT_INTERNAL, f"the transport floor {report['floor_skipped']}"
     report["failed"] = failed
@@ -196,11 +226,17 @@ def measure_into(folder: Path, args, scenario, robot, robot_args, controller_arg
         missing = [p.name for p in (robot_npz, controller_npz) if not p.exists()]
         report["timing"] = None
         problems.append(f"timing: no {' or '.join(missing)} (a side failed before writing it)")
+    if twin is not None and robot_npz.exists():
+        report["franka"] = attempt("franka", lambda: franka_figures(robot_npz))
     if args.no_tracking:
         report["tracking_skipped"] = "skipped (--no-tracking)"
     elif robot_npz.exists():
-        result = attempt("tracking", lambda: tracking(robot_npz, scenario, args.transient))
-        if result is not None:
+        compare = (functools.partial(tracking, robot_npz, scenario) if twin is None
+                   else functools.partial(franka_tracking, robot_npz, twin))
+        result = attempt("tracking", lambda: compare(args.transient))
+        if result is not None and result[0] is None:
+            report["tracking_skipped"] = "not compared: the arm applied no command"
+        elif result is not None:
             report["tracking"], traces = result
     else:
         report["tracking_skipped"] = "not compared: no robot telemetry"
@@ -235,6 +271,27 @@ def side_failure(sides) -> tuple:
         return EXIT_INTERNAL, (f"the controller side did not stop after the robot finished (stopped, exit {c}): "
                                f"{lines['controller']}")
     return EXIT_OK, None
+
+
+def franka_side_failure(sides) -> tuple:
+    """:func:`side_failure` under drake-franka-driver's protocol: the
+    controller never hears that the arm's run ended (the driver sends no last
+    status), so its silence exit (6) after an arm that ran to its end (0) is
+    the normal end; the arm's control loop ending (7: a reflex, a refused
+    command) is the run's failure."""
+    robot, controller = sides["robot"], sides["controller"]
+    if not sides.get("controller_ready"):
+        return EXIT_INTERNAL, (f"the controller side never said it was ready (exit {controller['exit_code']}): "
+                               f"{without_error_prefix(controller['last_line'])}")
+    r, c = robot["exit_code"], controller["exit_code"]
+    if r == 0 and c == EXIT_PEER_LOST and not controller["stopped"]:
+        return EXIT_OK, None
+    if r == EXIT_DIVERGED:
+        return EXIT_DIVERGED, f"the robot side's simulated arm diverged: {without_error_prefix(robot['last_line'])}"
+    if r != 0:
+        return EXIT_INTERNAL, f"the robot side ended (exit {r}): {without_error_prefix(robot['last_line'])}"
+    return EXIT_INTERNAL, (f"the controller side failed (exit {c}{', stopped' if controller['stopped'] else ''}): "
+                           f"{without_error_prefix(controller['last_line'])}")
 
 
 def without_error_prefix(line: str) -> str:

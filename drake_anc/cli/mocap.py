@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 
 from ..hardware.messages import Channels
@@ -102,3 +103,7 @@ def _main(argv) -> int:
         raise Interrupted(f"interrupted ({stop.name}) after {report['time']:.3f} s: stopped cleanly; "
                           f"{report['counters']['published']} samples published, report printed")
     return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())

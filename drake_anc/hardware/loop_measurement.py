@@ -15,6 +15,7 @@ import platform
 import random
 import signal
 import subprocess
+import sys
 import time
 import warnings
 from importlib import metadata
@@ -25,8 +26,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from pydrake.math import RigidTransform  # noqa: E402
 
 from ..outputs.files import atomic_write_bytes  # noqa: E402
+from ..outputs.metrics import scored_position  # noqa: E402
 from ..paths import PACKAGE  # noqa: E402
 from ..resolution import resolve  # noqa: E402
 from ..run import simulate  # noqa: E402
@@ -64,8 +67,8 @@ def analyse(robot_npz, controller_npz, period):
         "controller_compute": percentiles(upd[:, 2] - upd[:, 1]),
         "controller_cpu_per_update": percentiles(upd[:, 4]),
         "status_interval_jitter": percentiles(np.abs(jitter)),
-        "deadline_misses": robot_report["counters"]["deadline_misses"],
-        "brake_events": robot_report["counters"]["brake_events"],
+        "deadline_misses": robot_report["counters"].get("deadline_misses"),  # this package's robot side only
+        "brake_events": robot_report["counters"].get("brake_events"),
         "robot_ticks_late_over_period": int(np.sum(updates[:, 2] > period)),
         "robot_tick_lateness": percentiles(updates[:, 2]),
         "controller_overruns": controller_report["counts"]["overruns"],
@@ -247,6 +250,156 @@ def run_sides(programs, scenario_file, rate, duration, folder: Path, robot_args=
                            "stopped": stopped["controller"]}}
 
 
+# ---------------------------------------------------------------- the Franka protocol's three processes
+
+#: The motion capture's command line before its arguments (with the two sides' ``PROGRAMS``).
+MOCAP_PROGRAM = [sys.executable, "-m", "drake_anc.cli.mocap"]
+
+
+def _wait_for_line(path: Path, text: str, process, timeout: float) -> bool:
+    """True once ``path`` holds ``text``; False if ``process`` ended first or ``timeout`` s passed."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.exists() and text in path.read_text(errors="replace"):
+            return True
+        if process.poll() is not None:
+            return False
+        time.sleep(0.05)
+    return False
+
+
+def run_franka_sides(programs, scenario_file, duration, folder: Path, robot_args=(), controller_args=(), env=None,
+                     children=None, port=None, ready_timeout=180.0) -> dict:
+    """The three processes of drake-franka-driver's bench (docs/hardware.md,
+    "Three terminals"): the controller (``--driver franka``) first, until it
+    says it is ready (its diagram built and warmed up), then the motion
+    capture, then the arm (``--driver franka``: it never waits for a
+    controller); the motion capture is stopped (SIGINT) once both sides
+    ended.  Returns as :func:`run_sides`, with ``"mocap"`` too.
+
+    Args:
+        programs: ``{"robot": argv, "controller": argv}`` (:func:`run_sides`).
+        scenario_file: the scenario all three read (with a ``robot.sensor``).
+        duration: the arm's simulated seconds.
+        folder: where each process's output and telemetry go.
+        robot_args, controller_args: extra arguments of each side.
+        env: the processes' environment (:func:`child_env` of it).
+        children: a list given every process started.
+        port: the LCM port (default: a random one).
+        ready_timeout: s to wait for the controller's "ready" line.
+    """
+    url = private_url(port)
+    common = ["--scenario", str(scenario_file), "--lcm-url", url, "--channel-prefix", f"MEASURE{os.getpid()}"]
+    started = [] if children is None else children
+    env = child_env(env)
+
+    def start(name, argv):
+        with open(folder / f"{name}.out", "w") as out, open(folder / f"{name}.log", "w") as err:
+            p = subprocess.Popen(argv, stdout=out, stderr=err, env=env, stdin=subprocess.DEVNULL)
+        started.append(p)
+        return p
+
+    controller = start("controller", [*programs["controller"], *common, "--driver", "franka", "--idle-exit", "1",
+                                      "--telemetry", str(folder / "controller.npz"), *controller_args])
+    ready = _wait_for_line(folder / "controller.out", "controller: ready", controller, ready_timeout)
+    mocap = start("mocap", [*MOCAP_PROGRAM, *common]) if ready else None
+    robot = (start("robot", [*programs["robot"], *common, "--driver", "franka", "--duration", repr(duration),
+                             "--telemetry", str(folder / "robot.npz"), *robot_args]) if ready else None)
+    stopped = _wait_franka(robot, controller, duration)
+    if mocap is not None:
+        if mocap.poll() is None:
+            mocap.send_signal(signal.SIGINT)
+        stop_processes([mocap])
+    out = {"url": url, "controller_ready": ready}
+    for name, p in (("robot", robot), ("controller", controller), ("mocap", mocap)):
+        out[name] = {"exit_code": None if p is None else p.returncode, "last_line": last_line(folder / f"{name}.log"),
+                     "stopped": stopped.get(name, False)}
+    return out
+
+
+def _wait_franka(robot, controller, duration) -> dict:
+    """Waits for the arm and the controller; the controller is stopped if it
+    outlives the arm by 20 s, everything after ``3 duration + 240`` s."""
+    stopped = {}
+    if robot is None:  # the controller never said it was ready
+        stopped["controller"] = controller.poll() is None
+        stop_processes([controller])
+        return stopped
+    deadline, robot_done_at = time.monotonic() + duration * 3 + 240, None
+    try:
+        while robot.poll() is None or controller.poll() is None:
+            now = time.monotonic()
+            if robot.poll() is not None:
+                robot_done_at = robot_done_at or now
+                if now - robot_done_at > 20 and "controller" not in stopped:
+                    stopped["controller"] = True
+                    controller.send_signal(signal.SIGTERM)
+            if now > deadline:
+                stopped.update(robot=robot.poll() is None, controller=controller.poll() is None)
+                break
+            time.sleep(0.05)
+    finally:
+        stop_processes([robot, controller])
+    return stopped
+
+
+def franka_figures(robot_npz) -> dict:
+    """The driver's own figures of the run (``robot.npz``): how its control
+    loop ended, the share of the ticks whose command answered the previous
+    tick's status, over the whole run and (``success_rate``, the driver's
+    ``control_command_success_rate``) over its last 100, the commands
+    expired, the ticks in gravity compensation and damping."""
+    report = json.loads(str(_load(robot_npz)["report"]))
+    c = report["counters"]
+    ticks = c["command_ticks"] + c["damping_ticks"]
+    return {"ticks": ticks, "answered_ticks": c["answered_ticks"],
+            "answered_share": c["answered_ticks"] / ticks if ticks else None,
+            "answered_share_of_command_ticks": c["answered_ticks"] / c["command_ticks"] if c["command_ticks"] else None,
+            "success_rate": report.get("success_rate"), "expired": c["expired"], "damping_ticks": c["damping_ticks"],
+            "control_ended": report.get("control_ended"), "time": report.get("time"),
+            "diverged": report.get("diverged")}
+
+
+def franka_tracking(robot_npz, scenario, transient):
+    """``|p - p_diagram|`` as :func:`tracking`, the arm's run against the
+    in-diagram run of the scenario as the controller runs it on the Franka
+    (``franka_controller_scenario``: the sensor, drives and limits; not the
+    protocol's tick, nor the jitter), the arm's log shifted to the
+    controller's time (its origin: the tick of the first status answered)."""
+    r = _load(robot_npz)
+    status, applied = r["status"], r["applied"]
+    if not len(applied):
+        return None, None
+    first = np.flatnonzero(status[:, 0] == applied[0, 0])
+    t0 = (int(first[0]) if len(first) else 0) * 1e-3  # status i is tick i, at drake-franka-driver's 1 kHz
+    resolved = resolve(scenario)
+    ref = simulate(resolved)
+    t_ref = ref.logs["t"]
+    t = r["log_t"] - t0
+    keep = (t >= 0.0) & (t <= t_ref[-1])
+    t = t[keep]
+    # The arm's true p_WE in the sensor's frame S, where the reference and the in-diagram score are.
+    X_SW = resolved.sensor.X_WS.inverse() if resolved.sensor is not None else RigidTransform()
+    p = (X_SW.rotation().matrix() @ r["log_tool_pose"][keep, :3].T).T + X_SW.translation()
+
+    def at(x):  # the in-diagram signal at the arm's (shifted) log times
+        return np.column_stack([np.interp(t, t_ref, x[:, i]) for i in range(3)])
+    p_ref, pd = at(scored_position(ref.logs)), at(ref.logs["pd"])
+    after = t >= transient
+    whole = not np.any(after)
+    if whole:
+        after = np.ones_like(t, dtype=bool)
+    dp, ep_lcm, ep_ref = (np.linalg.norm(p - p_ref, axis=1), np.linalg.norm(pd - p, axis=1),
+                          np.linalg.norm(pd - p_ref, axis=1))
+    return {"transient": transient, "whole_run": bool(whole), "compared_samples": int(np.sum(after)),
+            "origin_s": t0, "in_diagram_diverged": bool(ref.diverged),
+            "max_p_minus_p_diagram": float(dp[after].max()) if after.any() else None,
+            "rms_p_minus_p_diagram": float(np.sqrt(np.mean(dp[after] ** 2))) if after.any() else None,
+            "max_tracking_error_lcm": float(ep_lcm[after].max()) if after.any() else None,
+            "max_tracking_error_diagram": float(ep_ref[after].max()) if after.any() else None}, \
+        (t, dp, ep_lcm, ep_ref)
+
+
 # ---------------------------------------------------------------- the machine
 
 def machine() -> dict:
@@ -348,6 +501,8 @@ def markdown(report) -> str:
                       ("statuses the controller missed", "controller_missed_status")):
         value = report.get("rate_hz") if key == "rate_hz" else t.get(key)
         lines.append(f"| {name} | {'' if value is None else value} |")
+    if report.get("franka"):
+        lines += _franka_markdown(report["franka"])
     tr = report.get("tracking")
     lines += ["", "## Tracking against the in-diagram run", ""]
     if tr:
@@ -373,6 +528,25 @@ def markdown(report) -> str:
     if report.get("reporting_errors"):
         lines += ["", "Reporting errors: " + "; ".join(report["reporting_errors"])]
     return "\n".join(lines) + "\n"
+
+
+def _franka_markdown(f) -> list:
+    """The driver's figures (:func:`franka_figures`) as a table."""
+    ended = f.get("control_ended")
+    how = ("ran to its end" if not ended else
+           f"ended at t = {f.get('time')} s: {ended.get('message') or ended.get('reason')}")
+
+    def share(v):
+        return "" if v is None else f"{100 * v:.1f} %"
+    rows = [("the driver's control loop", how),
+            ("ticks", f["ticks"]),
+            ("ticks applying the answer to the previous tick's status", f"{f['answered_ticks']} "
+             f"({share(f['answered_share'])} of all ticks, {share(f['answered_share_of_command_ticks'])} of those "
+             f"with a command)"),
+            ("control_command_success_rate (last 100 ticks)", f.get("success_rate")),
+            ("ticks in gravity compensation and damping", f["damping_ticks"]),
+            ("commands expired", f["expired"])]
+    return ["", "## The Franka driver", "", "| figure | value |", "|---|---|"] + [f"| {a} | {b} |" for a, b in rows]
 
 
 def _ratio_note(r):

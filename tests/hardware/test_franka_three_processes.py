@@ -81,3 +81,50 @@ def test_robot_motion_capture_and_controller_as_three_processes(tmp_path):
         assert n["updates"] >= 1 and n["poses"] >= 1
     assert n["resumes"] <= n["rests"] <= n["resumes"] + 1 and n["rest_updates"] < 0.5 * n["updates"]
     assert m["counters"]["published"] > (50 if r["control_ended"] is None else 0)
+
+
+@pytest.mark.slow
+def test_lcm_measure_runs_the_three_processes_under_the_franka_protocol(tmp_path):
+    """``apps/lcm_measure.py --driver franka``: the controller started first
+    and waited for, then the motion capture and the arm; the report has the
+    driver's figures (its ticks, the answered share, how its loop ended) and
+    the timing of every update.  On this shared machine the loop may end in
+    a reflex (exit 1, the folder published, the reflex said): the
+    measurement, not the loop, is what is checked here."""
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text(panda_mocap(2.0))
+    out = tmp_path / "measured"
+    proc = subprocess.run(app_command("lcm_measure", "--driver", "franka", "--scenario", scenario, "--duration", "2",
+                                      "--floor-seconds", "0", "--transient", "0.5", "--out", out),
+                          cwd=REPO, capture_output=True, text=True, timeout=400, stdin=subprocess.DEVNULL)
+    report = json.loads((out / "report.json").read_text())
+    franka = report["franka"]
+    assert report["driver"] == "franka" and report["sides"]["controller_ready"]
+    if proc.returncode == EXIT_OK:
+        assert report["failed"] is None and franka["control_ended"] is None and franka["ticks"] == 2000
+        assert report["tracking"]["compared_samples"] > 100
+    else:  # a reflex of the arm's state: said, the folder kept
+        assert proc.returncode == 1 and franka["control_ended"]["reflex"], proc.stderr
+        assert "the control loop ended" in report["failed"]
+    assert 0 < franka["answered_ticks"] <= franka["ticks"] and franka["expired"] >= 0
+    assert report["timing"]["controller_cpu_per_update"]["count"] > 0
+    md = (out / "report.md").read_text()
+    assert "## The Franka driver" in md and "ticks applying the answer to the previous tick's status" in md
+    assert {"controller.log", "mocap.log", "robot.log", "robot.npz", "controller.npz"} <= {p.name for p in out.iterdir()}
+
+
+@pytest.mark.parametrize("argv, words", [
+    (("--rate", "500"), ("--rate", "1000 Hz", "500")),
+    (("--scenario", "panda"), ("--scenario", "robot.sensor")),
+])
+def test_lcm_measure_under_the_franka_protocol_refuses_bad_input_before_anything_runs(tmp_path, argv, words):
+    out = tmp_path / "measured"
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text(panda_mocap(2.0))
+    args = ["--driver", "franka", "--scenario", scenario, "--duration", "2", "--out", out, *argv]
+    proc = subprocess.run(app_command("lcm_measure", *args), cwd=REPO, capture_output=True, text=True, timeout=120,
+                          stdin=subprocess.DEVNULL)
+    assert proc.returncode == 2, proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if not line.startswith("warning")]
+    assert len(lines) == 1 and all(w in lines[0] for w in words), proc.stderr
+    assert not out.exists() and list(tmp_path.iterdir()) == [scenario]
