@@ -1,10 +1,12 @@
 """The sampling rule of the fixed-rate controller: the held loop's stability
 number ``h lambda_max(M^-1 (K1 + slope))`` at the start pose, its limits (with
 the arm's drive in the loop, lower; with a protocol's tick of delay before it,
-lower still), and the rate-aware cap of the robust slope (``docs/sampling.md``
-derives them)."""
+or several, lower still), and the rate-aware cap of the robust slope
+(``docs/sampling.md`` derives them)."""
 
+import functools
 import math
+import operator
 from dataclasses import dataclass
 from typing import Optional
 
@@ -53,35 +55,110 @@ def drive_lag(low_pass_hz, drive_period, period) -> DriveLag:
 STEP_MARGIN = 0.5
 
 
+def _delay(command_delay) -> int:
+    """``command_delay`` as a whole number of samples >= 0 (ValueError otherwise)."""
+    try:
+        d = operator.index(command_delay)
+    except TypeError:
+        d = -1
+    if d < 0:
+        raise ValueError(f"command_delay must be a whole number of samples >= 0, got {command_delay!r}")
+    return d
+
+
+def _refuse_fast_controller(lag: Optional["DriveLag"], d: int) -> None:
+    if d and lag is not None and lag.steps != 1.0:
+        raise ValueError(f"a command delay with a controller faster than its drive ({lag.steps:g} samples per "
+                         f"drive tick) is not modelled")
+
+
+def _first_failure(ok, hi: float, low: float = 1e-6, points: int = 400, tol: float = 1e-12) -> float:
+    """The first ``x`` in ``(0, hi]`` at which ``ok(x)`` (stacked over an
+    array of ``x``) turns false: scanned on a geometric grid from ``low``,
+    then bisected to ``tol`` relative; 0 if it fails at ``low``, ``hi`` if
+    never."""
+    grid = np.geomspace(low, hi, points)
+    good = ok(grid)
+    if not good[0]:
+        return 0.0
+    if good.all():
+        return hi
+    i = int(np.argmin(good))
+    lo, up = grid[i - 1], grid[i]
+    while up - lo > tol * up:
+        mid = 0.5 * (lo + up)
+        lo, up = (mid, up) if ok(np.array([mid]))[0] else (lo, mid)
+    return float(lo)
+
+
+def weight_loop_matrix(g, r, a, command_delay: int = 0):
+    """One controller period of a mode of law (26)'s fixed-rate step behind
+    the drive, ``g = h lambda`` (stacked over ``g``), ``r`` the step (per
+    ``G``), ``a`` the drive's low-pass per tick, ``d = command_delay``
+    samples before the drive: the state ``[e, N, y, u_1 .. u_d]``,
+
+        e+ = e + y,   N+ = N - g r e,   y+ = y + a (u_d - y),
+        u_1+ = N - g e,   u_i+ = u_(i-1)
+
+    (``d = 0``: ``y+ = y + a (N - g e - y)``)."""
+    d = _delay(command_delay)
+    g = np.asarray(g, dtype=float)
+    A = np.zeros(g.shape + (3 + d, 3 + d))
+    A[..., 0, 0] = A[..., 0, 2] = A[..., 1, 1] = 1.0
+    A[..., 1, 0] = -g * r
+    A[..., 2, 2] = 1.0 - a
+    if d == 0:
+        A[..., 2, 0], A[..., 2, 1] = -a * g, a
+    else:
+        A[..., 2, 2 + d] = a
+        A[..., 3, 0], A[..., 3, 1] = -g, 1.0
+        for i in range(4, 3 + d):
+            A[..., i, i - 1] = 1.0
+    return A
+
+
 def weight_loop_limit(lag: "DriveLag", command_delay: int = 0) -> float:
     """The largest ``h lambda`` of a mode at which law (26)'s fixed-rate step,
     scaled for the drive (``STEP_MARGIN a / ((1 + a) steps)`` of ``G``,
     ``resolution.gains.weight_step_factor``), keeps the mode's sampled loop
-    stable behind the drive (its low-pass ``a`` and tick of delay) and, with
-    ``command_delay = 1``, the protocol's tick (docs/sampling.md, the weight
-    step behind the drive).  Per controller period, ``g = h lambda``, ``r``
-    the step: ``e+ = e + y``, ``N+ = N - g r e``, ``y+ = y + a (u - y)`` with
-    ``u = N - g e`` now or a tick later.  Below it for every mode the step's
+    stable behind the drive (its low-pass ``a`` and tick of delay) and
+    ``command_delay`` samples before it (1: the protocol's tick;
+    docs/sampling.md, the weight step behind the drive).  Per controller
+    period, ``g = h lambda``, ``r`` the step: ``e+ = e + y``, ``N+ = N - g r
+    e``, ``y+ = y + a (u - y)`` with ``u = N - g e`` now or ``d`` ticks
+    later (:func:`weight_loop_matrix`).  Below it for every mode the step's
     integral is stable; the slow modes' limit on ``r`` is ``a / (1 + a)``
-    (the factor's), the stiff ones' lower.  Found by bisection on the
-    spectral radius (to 1e-4).  For a controller ``steps`` times faster than
-    the drive the limit shrinks by ``steps``, as the drive's own limits do
-    (:func:`held_loop_limits`)."""
+    (the factor's; lower with the delay: 0.121 at 30 Hz and one tick, 0.081
+    at five), the stiff ones' lower.  Found on the spectral radius of
+    :func:`weight_loop_matrix`: for ``d = 0, 1`` by bisection from 2 (to
+    1e-4); for ``d >= 2`` scanned from ``g = 1e-6`` and bisected (1e-12
+    relative), 0 where the slow modes are unstable already (the delay past
+    the step's margin).  For a controller ``steps`` times faster than the
+    drive the limit shrinks by ``steps``, as the drive's own limits do
+    (:func:`held_loop_limits`; with a delay not modelled).
+
+    Raises:
+        ValueError: a delay that is not a whole number of samples >= 0, or a
+            delay with a controller faster than the drive."""
+    d = _delay(command_delay)
+    _refuse_fast_controller(lag, d)
     a = float(lag.a)
     r = STEP_MARGIN * a / (1.0 + a)
 
     def stable(g):
-        if command_delay:
-            A = np.array([[1.0, 0.0, 1.0, 0.0], [-g * r, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0 - a, a], [-g, 1.0, 0.0, 0.0]])
-        else:
-            A = np.array([[1.0, 0.0, 1.0], [-g * r, 1.0, 0.0], [-a * g, a, 1.0 - a]])
-        return np.max(np.abs(np.linalg.eigvals(A))) < 1.0
+        return np.max(np.abs(np.linalg.eigvals(weight_loop_matrix(g, r, a, d))), axis=-1) < 1.0
 
+    if d >= 2:
+        return _first_failure(stable, 2.0) / float(lag.steps)
     lo, hi = 0.0, 2.0
     while hi - lo > 1e-4:
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if stable(mid) else (lo, mid)
     return lo / float(lag.steps)
+
+
+def _delay_words(d: int) -> str:
+    return "the protocol's tick of delay" if d == 1 else f"{d} ticks of delay"
 
 
 def weight_loop_warning(report: "SamplingReport") -> Optional[str]:
@@ -92,10 +169,77 @@ def weight_loop_warning(report: "SamplingReport") -> Optional[str]:
     limit = weight_loop_limit(report.lag, report.command_delay)
     if report.h_lambda < limit:
         return None
-    behind = "the drive's lag and the protocol's tick" if report.command_delay else "the drive's lag"
+    d = report.command_delay
+    behind = "the drive's lag" + ("" if not d else " and the protocol's tick" if d == 1 else f" and {d} ticks of delay")
+    if limit == 0.0:  # the delay alone takes the slow modes past the step's margin
+        return (f"controller.network: law (26)'s fixed-rate step behind {behind} is unstable on every mode, whatever "
+                f"h * lambda_max (here {report.h_lambda:.3g}; docs/sampling.md, a delay of several ticks): set "
+                f"controller.network.enabled: false")
     return (f"controller.network: h * lambda_max = {report.h_lambda:.3g} reaches {limit:.3g}, where law (26)'s "
             f"fixed-rate step behind {behind} leaves its stiffest mode unstable (docs/sampling.md, the weight step "
             f"behind the drive): lower K1 or the robust slope, or set controller.network.enabled: false")
+
+
+def held_loop_matrix(c, a: Optional[float] = None, command_delay: int = 0):
+    """One loop tick of one eigen-mode of the held loop, ``c = h lambda``
+    (stacked over ``c``), the command acting ``d = command_delay`` samples
+    late.  Without a drive (``a`` None) the state ``[x, x_1 .. x_d]`` (``x_i
+    = x[k-i]``), ``x+ = x - c x_d``: ``z^d (z - 1) + c``.  Behind the drive
+    ``[x, y, u_1 .. u_d]``, ``x+ = x - c y``, ``y+ = y + a (u_d - y)`` (``d =
+    0``: ``u_d = x``), ``u_1+ = x``, ``u_i+ = u_(i-1)``: ``z^d (z - 1)(z - 1 +
+    a) + a c``."""
+    d = _delay(command_delay)
+    c = np.asarray(c, dtype=float)
+    if a is None:
+        A = np.zeros(c.shape + (1 + d, 1 + d))
+        A[..., 0, 0] = 1.0
+        A[..., 0, d] -= c
+        for i in range(1, 1 + d):
+            A[..., i, i - 1] = 1.0
+        return A
+    A = np.zeros(c.shape + (2 + d, 2 + d))
+    A[..., 0, 0], A[..., 0, 1] = 1.0, -c
+    A[..., 1, 1] = 1.0 - a
+    A[..., 1, 0 if d == 0 else 1 + d] += a
+    if d:
+        A[..., 2, 0] = 1.0
+        for i in range(3, 2 + d):
+            A[..., i, i - 1] = 1.0
+    return A
+
+
+def numeric_held_loop_limits(lag: Optional["DriveLag"] = None, command_delay: int = 0):
+    """:func:`held_loop_limits` found numerically, for any delay, from the
+    eigenvalues of :func:`held_loop_matrix`: the stable limit the first ``c``
+    at which the spectral radius reaches 1, the smooth one the first at which
+    the dominant root (the largest modulus) is not real and positive (scanned
+    on a grid from ``c = 1e-6``, then bisected to 1e-12 relative; the limits
+    shrink by ``steps``, as the analytic ones do).
+
+    Raises:
+        ValueError: as :func:`held_loop_limits`."""
+    d = _delay(command_delay)
+    _refuse_fast_controller(lag, d)
+    if lag is None:
+        return _numeric_limits(None, d)
+    smooth, stable = _numeric_limits(float(lag.a), d)
+    return smooth / lag.steps, stable / lag.steps
+
+
+@functools.lru_cache(maxsize=256)
+def _numeric_limits(a: Optional[float], d: int):
+    def roots(c):
+        return np.linalg.eigvals(held_loop_matrix(c, a, d))
+
+    def stable(c):
+        return np.max(np.abs(roots(c)), axis=-1) < 1.0
+
+    def smooth(c):
+        z = roots(c)
+        top = np.take_along_axis(z, np.argmax(np.abs(z), axis=-1)[..., None], axis=-1)[..., 0]
+        return (top.imag == 0.0) & (top.real > 0.0)
+
+    return _first_failure(smooth, 2.5), _first_failure(stable, 2.5)
 
 
 def held_loop_limits(lag: Optional[DriveLag] = None, command_delay: int = 0):
@@ -124,21 +268,30 @@ def held_loop_limits(lag: Optional[DriveLag] = None, command_delay: int = 0):
     a + a^2)) / 3``, ``c = -z* (z* - 1)(z* - 1 + a) / a`` (4/27 at a = 1,
     0.0366 at 30 Hz and 1 kHz; the third root is real and negative, small).
 
+    ``command_delay = d >= 2`` (the answer acting ``d`` samples after its
+    status: a controller whose answers reach the driver late,
+    docs/sampling.md, "A delay of several ticks"): ``z^d (z - 1) + c`` without
+    a drive, ``z^d (z - 1)(z - 1 + a) + a c`` behind it
+    (:func:`held_loop_matrix`), their limits found numerically
+    (:func:`numeric_held_loop_limits`): at 30 Hz and 1 kHz stable below
+    0.356, 0.273, 0.223, 0.189 for d = 2..5 (without a drive ``2 sin(pi /
+    (2 (2 d + 1)))``, smooth below ``d^d / (d + 1)^(d + 1)``).
+
     Raises:
-        ValueError: a delay of another size, or with a controller faster than
-            the drive (``steps > 1``: the delay is not a whole loop tick).
+        ValueError: a delay that is not a whole number of samples >= 0, or
+            one with a controller faster than the drive (``steps > 1``: the
+            delay is not a whole loop tick).
     """
-    if command_delay not in (0, 1):
-        raise ValueError(f"command_delay must be 0 or 1 sample, got {command_delay}")
-    if not command_delay:
+    d = _delay(command_delay)
+    if not d:
         if lag is None:
             return 1.0, 2.0
         return 0.25 * lag.a / lag.steps, 1.0 / lag.steps
-    if lag is None:
+    if d == 1 and lag is None:
         return 0.25, 1.0
-    if lag.steps != 1.0:
-        raise ValueError(f"a command delay with a controller faster than its drive ({lag.steps:g} samples per "
-                         f"drive tick) is not modelled")
+    _refuse_fast_controller(lag, d)
+    if d >= 2:
+        return numeric_held_loop_limits(lag, d)
     a = lag.a
     stable = (math.sqrt(4.0 + a * a) - (2.0 - a)) / (2.0 * a)
     z = (2.0 - a + math.sqrt(1.0 - a + a * a)) / 3.0
@@ -151,8 +304,9 @@ def minimum_rate(max_eigenvalue: float, low_pass_hz: float = 0.0, drive: bool = 
     ``max_eigenvalue`` (1/s) is stable (``smooth``: smooth), the drive (if
     any, its low-pass at ``low_pass_hz``) ticking at the loop's rate; inf
     where no rate is (a smooth loop behind a low-pass: ``h lambda < a/4``
-    needs ``lambda < pi f / 2`` whatever ``h``).  The limit is a function of
-    the rate through ``a``; bisection on the period."""
+    needs ``lambda < pi f / 2`` whatever ``h``), ``command_delay`` samples
+    of delay before the command acts (any, :func:`held_loop_limits`).  The
+    limit is a function of the rate through ``a``; bisection on the period."""
     def margin(h):
         lag = drive_lag(low_pass_hz, h, h) if drive else None
         return held_loop_limits(lag, command_delay)[0 if smooth else 1] - h * max_eigenvalue
@@ -176,7 +330,7 @@ class SamplingReport:
     h_lambda: float  # period * max_eigenvalue: < smooth_limit no oscillation, < stable_limit stable
     effective_epsilon: float  # eps1 the rate-aware term uses (= eps1 if no cap)
     lag: Optional[DriveLag] = None  # the drive in the loop (drive_lag), None without one
-    command_delay: int = 0  # samples between a sample and its command's effect (1: drake-franka-driver)
+    command_delay: int = 0  # samples between a sample and its command's effect (1: drake-franka-driver's tick)
 
     @property
     def smooth_limit(self) -> float:
@@ -202,10 +356,11 @@ class SamplingReport:
         if self.lag is None and not self.command_delay:
             return number + ("below 1 the held loop is smooth, "
                              "1 to 2 it oscillates, above 2 it is unstable and the robust term chatters")
+        d = self.command_delay
         if self.lag is None:
-            where = "with the protocol's tick of delay in the loop"
+            where = f"with {_delay_words(d)} in the loop"
         else:
-            where = (("with the protocol's tick of delay and " if self.command_delay else "with ")
+            where = ((f"with {_delay_words(d)} and " if d else "with ")
                      + f"the drive's low-pass and tick of delay in the loop (a = {self.lag.a:.3g} per "
                      f"{self.lag.steps * self.period:g} s tick)")
         return number + (f"{where}, below {smooth:.3g} the held loop is smooth, "
@@ -236,7 +391,8 @@ def sampling_report(M, K1, bound, epsilon, period, rate_aware=False, target=None
         lag: the arm's drive in the loop (``drive_lag``), or None (the
             command applied as it is).
         command_delay: samples of delay before the command acts (0; 1 for
-            drake-franka-driver's protocol, ``held_loop_limits``).
+            drake-franka-driver's protocol; more for answers that reach its
+            driver late, ``held_loop_limits``).
     Returns:
         A :class:`SamplingReport`; its ``robust_slope`` is the largest joint's.
     """

@@ -74,7 +74,8 @@ def test_the_drive_and_the_delay_at_libfrankas_30_hz():
     """The Franka at 1 kHz behind its 30 Hz filter: stable below 0.520 (not
     h4's 1), smooth below 0.0366 (not 0.0397); the two ticks alone (no
     filter), the golden ratio's 0.618 and 4/27.  A controller faster than
-    its drive with the delay is not modelled."""
+    its drive with the delay is not modelled, nor a delay that is not a
+    whole number of samples."""
     lag = drive_lag(30.0, 1e-3, 1e-3)
     smooth, stable = held_loop_limits(lag, command_delay=1)
     assert stable == pytest.approx(0.5198, abs=1e-4) and smooth == pytest.approx(0.03657, abs=1e-5)
@@ -82,8 +83,9 @@ def test_the_drive_and_the_delay_at_libfrankas_30_hz():
     assert held_loop_limits(DriveLag(a=1.0), command_delay=1) == (pytest.approx(4 / 27), pytest.approx(0.618034))
     with pytest.raises(ValueError, match="faster than its drive"):
         held_loop_limits(DriveLag(a=0.1, steps=2.0), command_delay=1)
-    with pytest.raises(ValueError, match="0 or 1"):
-        held_loop_limits(None, command_delay=2)
+    for bad in (-1, 1.5, "1"):  # any whole number of samples >= 0 is modelled (test_sampling_delay_ticks.py)
+        with pytest.raises(ValueError, match="whole number of samples >= 0"):
+            held_loop_limits(None, command_delay=bad)
 
 
 def test_the_rates_the_shipped_arms_need():
