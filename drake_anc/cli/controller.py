@@ -6,6 +6,7 @@ the checks before anything runs, and its exit codes."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import logging
 import sys
@@ -63,6 +64,10 @@ def parser() -> ArgumentParser:
     p.add_argument("--pose-timeout", type=positive_seconds, default=None, metavar="S",
                    help=f"--driver franka: no motion-capture sample arriving for S s brings the arm to "
                    f"rest until it returns (default {DEFAULT_POSE_TIMEOUT:g})")
+    p.add_argument("--delay-budget", type=delay_ticks, default=None, metavar="TICKS",
+                   help="--driver franka: the ticks between a status and the driver tick its answer acts at, for "
+                   "the sampling rule (default 1, the protocol's own; more for answers that reach the driver late: "
+                   "the loop's limits fall, docs/sampling.md)")
     p.add_argument("--start-timeout", type=nonnegative_seconds, default=0.0, metavar="S",
                    help="give up (exit 5) if no status comes within S s (0: wait)")
     p.add_argument("--telemetry", default=None, metavar="FILE",
@@ -75,6 +80,17 @@ def parser() -> ArgumentParser:
     return p
 
 
+def delay_ticks(text):
+    """argparse type: a whole number of ticks >= 1 (``--delay-budget``)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number of ticks, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1 (the protocol's own tick), got {text!r}")
+    return v
+
+
 def main(argv=None) -> int:
     """``apps/controller.py`` under the apps' policy (:func:`.common.run_app`)."""
     return run_app(_main, argv)
@@ -85,8 +101,9 @@ def _main(argv) -> int:
     p = parser()
     args = p.parse_args(argv)
     franka = args.driver == "franka"
-    if not franka and args.pose_timeout is not None:
-        p.error("--pose-timeout is an option of --driver franka, not of --driver drake_anc")
+    for given, option in ((args.pose_timeout, "--pose-timeout"), (args.delay_budget, "--delay-budget")):
+        if not franka and given is not None:
+            p.error(f"{option} is an option of --driver franka, not of --driver drake_anc")
     idle_exit = args.idle_exit if args.idle_exit is not None else (DEFAULT_IDLE_EXIT if franka else 2.0)
     verbose_logging(args.verbose)
     try:  # every check before anything runs
@@ -107,7 +124,8 @@ def _main(argv) -> int:
                       orientation_tolerance=args.orientation_tolerance, resume_tolerance=args.resume_tolerance)
         if franka:
             cfg = FrankaControllerConfig(channels=FrankaControllerChannels.with_prefix(args.channel_prefix),
-                                         pose_timeout=args.pose_timeout or DEFAULT_POSE_TIMEOUT, **common)
+                                         pose_timeout=args.pose_timeout or DEFAULT_POSE_TIMEOUT,
+                                         delay_budget=args.delay_budget or 1, **common)
         else:
             cfg = ControllerSideConfig(channels=Channels.with_prefix(args.channel_prefix), **common)
         try:  # a checkpoint that cannot be resumed (CheckpointError), a controller LCM cannot run

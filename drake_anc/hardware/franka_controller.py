@@ -377,7 +377,23 @@ def franka_period(scenario, rate_hz=None) -> float:
     return PERIOD
 
 
-def franka_controller_scenario(scenario):
+def check_delay_budget(ticks) -> int:
+    """``ticks`` as a delay budget: a whole number of ticks >= 1 (the
+    protocol's own tick is the least an answer can take).
+
+    Raises:
+        SetupError: anything else."""
+    if isinstance(ticks, bool) or not isinstance(ticks, (int, np.integer)) or ticks < 1:
+        raise SetupError(f"delay_budget: a whole number of ticks >= 1 between a status and the driver tick its "
+                         f"answer acts at (the protocol's own is 1), got {ticks!r}")
+    return int(ticks)
+
+
+def _ticks(delay_budget: int) -> str:
+    return "the protocol's tick" if delay_budget == 1 else f"a delay budget of {delay_budget} ticks"
+
+
+def franka_controller_scenario(scenario, delay_budget: int = 1):
     """The scenario the controller runs on the Franka, and what changed
     (notes, one line each).
 
@@ -388,9 +404,11 @@ def franka_controller_scenario(scenario):
     drives are added when left out (libfranka's filter and rate limit), the
     paper's controller given in continuous time runs at 1 kHz with the
     rate-aware robust term where the plain one would be unstable with the
-    protocol's tick of delay (``command_delay=1``), and with
-    ``command_limits`` (the drives' limits kept: beyond them the driver's
-    loop ends)."""
+    protocol's tick of delay (``command_delay=1``; ``delay_budget`` ticks
+    between a status and the tick its answer acts at, the protocol's 1 or
+    more, :class:`FrankaControllerConfig`), and with ``command_limits`` (the
+    drives' limits kept: beyond them the driver's loop ends)."""
+    delay_budget = check_delay_budget(delay_budget)
     robot = scenario.robot
     if robot.sensor is None:
         raise SetupError("--driver franka: the scenario has no robot.sensor: the pose comes from the motion "
@@ -409,13 +427,14 @@ def franka_controller_scenario(scenario):
         if c.sample_rate_hz == 0:
             continuous = resolve(s, warn=False)
             plain = sampling_rule(continuous.robot, continuous.controller, PERIOD, continuous.actuators,
-                                  command_delay=1)
+                                  command_delay=delay_budget)
             c.sample_rate_hz = 1.0 / PERIOD
             note = f"the paper's controller runs at the loop's {1 / PERIOD:g} Hz (controller.sample_rate_hz)"
             if not plain.stable:
                 c.rate_aware_robust_term = True
                 note += (f" with the rate-aware robust term (plain, h * lambda_max = {plain.h_lambda:.3g} >= "
-                         f"{plain.stable_limit:.3g} would be unstable behind the drive and the protocol's tick)")
+                         f"{plain.stable_limit:.3g} would be unstable behind the drive and "
+                         f"{_ticks(delay_budget)})")
             notes.append(note)
         if not c.command_limits:
             c.command_limits = True
@@ -425,23 +444,41 @@ def franka_controller_scenario(scenario):
         s, note = fixed_rate_scenario(s, PERIOD)
         if note:
             notes.append(note)
+    if delay_budget != 1:
+        notes.append(f"the sampling rule with {delay_budget} ticks between a status and the tick its answer acts at "
+                     f"(--delay-budget; the protocol's own is 1)")
     return s, notes
 
 
-def with_command_delay(resolved):
-    """``resolved`` with its sampling rule taken with the protocol's tick of
-    delay (``command_delay=1``), the rate-aware cap and the slope schedule
-    then capping at its limits.
+def with_command_delay(resolved, delay_budget: int = 1):
+    """``resolved`` with its sampling rule taken with ``delay_budget`` ticks
+    of delay (``command_delay``; the protocol's own tick, 1, by default), the
+    rate-aware cap and the slope schedule then capping at its limits, the
+    weight step's loop (``sampling.weight_loop_warning``) warned of at it.
 
     Raises:
-        SetupError: unstable so (unless ``allow_unstable_sampling``)."""
+        SetupError: unstable so (unless ``allow_unstable_sampling``): the
+            line says ``h lambda_max``, the limit at the delay and the factor
+            on ``K1`` that brings the stiffest mode of ``K1`` alone within it."""
+    delay_budget = check_delay_budget(delay_budget)
     c = resolved.controller
     if not isinstance(c, sc.AdaptiveNn) or resolved.station_period == 0:
         return resolved
-    report = sampling_rule(resolved.robot, c, resolved.station_period, resolved.actuators, command_delay=1)
+    report = sampling_rule(resolved.robot, c, resolved.station_period, resolved.actuators, command_delay=delay_budget)
     if not report.stable and not c.allow_unstable_sampling:
-        raise SetupError(f"--driver franka: controller.sample_rate_hz: {report.message()}; set "
-                         f"controller.rate_aware_robust_term: true")
+        k1 = sampling_rule(resolved.robot, replace(c, robust_bound=[0.0] * resolved.robot.n), resolved.station_period, resolved.actuators,
+                           command_delay=delay_budget).h_lambda
+        advice = []
+        if report.robust_slope > 0.0 and not c.rate_aware_robust_term:
+            advice.append("set controller.rate_aware_robust_term: true")
+        if k1 >= report.stable_limit:
+            factor = math.floor(1000.0 * report.stable_limit / k1) / 1000.0
+            advice.append(f"scale controller.K1 by {factor:.3f} or less (that brings K1's stiffest mode, at h * "
+                          f"lambda_max = {k1:.3g} alone, below {report.stable_limit:.3g})")
+        raise SetupError(f"--driver franka: controller.sample_rate_hz: unstable with {_ticks(delay_budget)} "
+                         f"(h * lambda_max = {report.h_lambda:.3g} >= {report.stable_limit:.3g}, the limit at "
+                         f"{delay_budget} tick{'s' if delay_budget > 1 else ''}): {report.message()}; "
+                         + " and ".join(advice))
     if report.chatters:
         log.warning("controller: %s", report.message())
     if c.network.enabled and (line := weight_loop_warning(report)) is not None:
@@ -456,6 +493,14 @@ class FrankaControllerConfig(ControllerSideConfig):
     channels: FrankaControllerChannels = field(default_factory=FrankaControllerChannels)
     pose_timeout: float = DEFAULT_POSE_TIMEOUT  # s of the motion capture's silence: rest
     relatch_blend: float = DEFAULT_RELATCH_BLEND  # s: a resume's re-latch returns to the path over this
+    #: Ticks between a status and the driver tick its answer acts at, for the
+    #: sampling rule (``with_command_delay``): the protocol's own is 1; more
+    #: for answers that reach the driver late (docs/sampling.md, "A delay of
+    #: several ticks").  >= 1 (SetupError otherwise).
+    delay_budget: int = 1
+
+    def __post_init__(self):
+        check_delay_budget(self.delay_budget)
 
 
 class FrankaControllerNode(ControllerNodeBase):
@@ -489,12 +534,12 @@ class FrankaControllerNode(ControllerNodeBase):
 
     def _prepare(self, scenario):
         self.period = franka_period(scenario, self.config.rate_hz)
-        s, notes = franka_controller_scenario(scenario)
+        s, notes = franka_controller_scenario(scenario, self.config.delay_budget)
         resolved = resolve(s, warn=False)
         if resolved.robot.n != NDOF:
             raise SetupError(f"--driver franka: drake-franka-driver drives {NDOF} joints (kNdof), the scenario's arm "
                              f"has {resolved.robot.n}")
-        return s, "; ".join(notes) or None, with_command_delay(resolved)
+        return s, "; ".join(notes) or None, with_command_delay(resolved, self.config.delay_budget)
 
     def _subscribe(self):
         self.records.counts.update({name: 0 for name in FRANKA_COUNTERS})

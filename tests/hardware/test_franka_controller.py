@@ -4,11 +4,16 @@ franka``) against its stated behaviour: first with injected messages and
 clocks (the wall-clock stamps echoed, the robot's time base, missed
 statuses counted and bridged, never a grid refusal, a robot at half the rate
 refused, a silence ending it, the clock alignment with a skewed clock, the
-rest command), then both sides in one process over ``memq://`` with a
+rest command), the delay budget (the sampling rule at it, ``--delay-budget``),
+then both sides in one process over ``memq://`` with a
 stand-in motion capture on a skewed clock (the PC's jitter, isolated lost
 statuses, the motion capture killed: prediction, rest, resume).  The apps:
 ``test_franka_controller_apps.py``."""
 
+import copy
+import logging
+import random
+import re
 import time
 
 import numpy as np
@@ -16,14 +21,19 @@ import pytest
 from drake import lcmt_panda_command
 from pydrake.lcm import DrakeLcm
 
+from app_support import assert_one_line, run_here
 from franka_support import InProcess, panda_mocap
 
+from drake_anc.cli.common import EXIT_BAD_INPUT, EXIT_NO_PEER
 from drake_anc.hardware import franka_driver as fd
+from drake_anc.hardware.errors import SetupError
 from drake_anc.hardware.franka_controller import (REST_H_LAMBDA, FrankaControllerConfig, FrankaControllerNode,
-                                                  RestCommand, RobotClock, decode_franka_status)
+                                                  RestCommand, RobotClock, decode_franka_status,
+                                                  franka_controller_scenario, with_command_delay)
 from drake_anc.hardware.mocap import ClockAlignment
 from drake_anc.hardware.messages import encode_pose
 from drake_anc.hardware.start_checks import transform_to_pose
+from drake_anc.resolution import resolve
 from drake_anc.scenario import load_scenario
 
 H = fd.PERIOD
@@ -327,6 +337,92 @@ def test_the_status_decoder_is_the_generated_one_and_strict():
                 fd.encode_franka_status(1, q + np.nan, v, q, q, v, q, 0.0, 2, 0)):
         with pytest.raises(MessageError):
             decode_franka_status(bad)
+
+
+# ================================================================ the delay budget
+
+def test_the_delay_budget_is_a_whole_number_of_ticks_from_one():
+    """``FrankaControllerConfig.delay_budget``: the protocol's own tick by
+    default; less than a tick, or not a whole number of them, refused."""
+    assert FrankaControllerConfig().delay_budget == 1 and FrankaControllerConfig(delay_budget=3).delay_budget == 3
+    for bad in (0, -1, 1.5, "2", True, None):
+        with pytest.raises(SetupError, match="delay_budget: a whole number of ticks >= 1"):
+            FrankaControllerConfig(delay_budget=bad)
+
+
+@pytest.fixture(scope="module")
+def panda_lab():
+    """scenarios/panda_lab.yaml as the controller runs it on the Franka, resolved."""
+    s, _ = franka_controller_scenario(load_scenario("panda_lab"))
+    return resolve(s, warn=False)
+
+
+def weight_warnings(caplog):
+    return [r.getMessage() for r in caplog.records if "law (26)'s fixed-rate step" in r.getMessage()]
+
+
+def test_the_sampling_rule_at_the_budget_warns_as_the_limits_say(panda_lab, caplog):
+    """panda_lab (K1 alone, ``h lambda_max`` 0.240 at 1 kHz): by default at
+    the protocol's tick (stable below 0.520, the network's step below 0.272:
+    no warning of it); at a budget of 3 ticks stable below 0.273, the
+    network's step only below 0.109: warned of, naming the ticks."""
+    with caplog.at_level(logging.WARNING, logger="drake_anc.hardware.controller"):
+        one = with_command_delay(panda_lab).sampling
+    assert one == with_command_delay(panda_lab, 1).sampling and one.command_delay == 1
+    assert one.h_lambda == pytest.approx(0.240, abs=1e-3) and one.stable_limit == pytest.approx(0.5198, abs=1e-4)
+    assert weight_warnings(caplog) == []
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="drake_anc.hardware.controller"):
+        three = with_command_delay(panda_lab, 3).sampling
+    assert three.command_delay == 3 and three.stable and three.stable_limit == pytest.approx(0.2731, abs=1e-4)
+    (line,) = weight_warnings(caplog)
+    assert "h * lambda_max = 0.24 reaches 0.109" in line and "3 ticks of delay" in line
+
+
+def test_the_sampling_rule_at_the_budget_refuses_and_names_the_factor_on_k1(panda_lab):
+    """At 4 ticks (stable below 0.223) panda_lab is refused, the line saying
+    its ``h lambda_max``, the limit and the factor on K1: K1 scaled by it
+    runs at 4 ticks, scaled by a little more (0.3 %) does not."""
+    with pytest.raises(SetupError) as refused:
+        with_command_delay(panda_lab, 4)
+    line = str(refused.value)
+    assert "unstable with a delay budget of 4 ticks (h * lambda_max = 0.24 >= 0.223, the limit at 4 ticks)" in line
+    factor = float(re.search(r"scale controller.K1 by ([0-9.]+) or less", line).group(1))
+    assert factor == pytest.approx(0.223 / 0.240, abs=0.002)
+
+    def scaled(f):
+        changed = copy.deepcopy(panda_lab.scenario)
+        changed.controller.K1 = [f * k for k in changed.controller.K1]
+        return resolve(changed, warn=False)
+
+    assert with_command_delay(scaled(factor), 4).sampling.stable
+    with pytest.raises(SetupError, match="unstable with a delay budget of 4 ticks"):
+        with_command_delay(scaled(factor + 0.003), 4)
+
+
+def test_the_app_refuses_a_bad_delay_budget_and_runs_at_a_good_one(capsys, caplog):
+    """``apps/controller.py --delay-budget``: exit 2 and one line for 0, -1,
+    'x' and on the other driver; on panda_lab 4 ticks refused before
+    anything runs (the same line), 3 warned of (the network's step) and
+    started (here waiting for a driver that never comes: exit 5)."""
+    url = f"udpm://239.255.76.67:{random.randint(20000, 30000)}?ttl=0"
+    cases = [(["--delay-budget", "2"], ["--delay-budget is an option of --driver franka"]),
+             (["--driver", "franka", "--delay-budget", "0"], ["--delay-budget", "must be >= 1"]),
+             (["--driver", "franka", "--delay-budget", "-1"], ["--delay-budget", "must be >= 1"]),
+             (["--driver", "franka", "--delay-budget", "x"], ["--delay-budget", "a whole number of ticks"]),
+             (["--driver", "franka", "--delay-budget", "4", "--scenario", "panda_lab", "--lcm-url", url],
+              ["unstable with a delay budget of 4 ticks", "0.24 >= 0.223", "scale controller.K1 by 0.928"])]
+    for argv, words in cases:
+        code, out, err = run_here(capsys, "controller", *argv)
+        assert code == EXIT_BAD_INPUT, (argv, err)
+        assert_one_line(err, *words)
+    with caplog.at_level(logging.WARNING, logger="drake_anc.hardware.controller"):
+        code, out, err = run_here(capsys, "controller", "--driver", "franka", "--delay-budget", "3", "--scenario",
+                                  "panda_lab", "--lcm-url", url, "--start-timeout", "0.1")
+    assert code == EXIT_NO_PEER, err
+    assert "the sampling rule with 3 ticks between a status and the tick its answer acts at" in out
+    (line,) = weight_warnings(caplog)
+    assert "reaches 0.109" in line
 
 
 # ================================================================ both sides in one process
