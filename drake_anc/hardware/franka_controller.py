@@ -466,7 +466,8 @@ def with_command_delay(resolved, delay_budget: int = 1):
         return resolved
     report = sampling_rule(resolved.robot, c, resolved.station_period, resolved.actuators, command_delay=delay_budget)
     if not report.stable and not c.allow_unstable_sampling:
-        k1 = sampling_rule(resolved.robot, replace(c, robust_bound=[0.0] * resolved.robot.n), resolved.station_period, resolved.actuators,
+        k1_alone = replace(c, robust_bound=[0.0] * resolved.robot.n)
+        k1 = sampling_rule(resolved.robot, k1_alone, resolved.station_period, resolved.actuators,
                            command_delay=delay_budget).h_lambda
         advice = []
         if report.robust_slope > 0.0 and not c.rate_aware_robust_term:
