@@ -22,7 +22,7 @@ from ..scenario import load_scenario
 from .common import (EXIT_BAD_INPUT, EXIT_DIVERGED, EXIT_INTERNAL, EXIT_NO_PEER, EXIT_OK, ArgumentParser, BadInput,
                      Interrupted, nonnegative_number, nonnegative_seconds, one_line, positive_rate, positive_seconds,
                      run_app)
-from .hardware import (EXIT_PEER_LOST, DropMessages, StopSignals, apply_rt_priority, channel_prefix,
+from .hardware import (EXIT_PEER_LOST, DropMessages, StopSignals, apply_rt_priority, channel_prefix, freeze_heap,
                        nonnegative_int, open_lcm, rt_priority, verbose_logging)
 
 
@@ -141,6 +141,7 @@ def _main(argv) -> int:
         raise Interrupted("interrupted before the controller started: nothing written") from None
     if node.note:
         print(f"controller: {node.note}", flush=True)
+    freeze_heap()
     print(f"controller: ready, waiting for {cfg.channels.status} on {args.lcm_url}", flush=True)
     # A refusal or a stop is this app's one line (below), not also a log line.
     quiet = [DropMessages(text) for text in ("refusing to start", "controller: stopped:", "did not end its run",

@@ -12,6 +12,7 @@ See docs/hardware.md, "Messages" (the LCM URL) and "Exit codes of the three apps
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import os
 import re
@@ -136,6 +137,17 @@ def apply_rt_priority(priority: int) -> None:
         raise BadInput(f"--rt-priority {priority}: the system refuses SCHED_FIFO: "
                        f"{getattr(e, 'strerror', None) or e} (needs CAP_SYS_NICE or an rtprio limit; "
                        f"0 runs with normal scheduling)") from None
+
+
+def freeze_heap() -> None:
+    """Before a real-time loop: a full garbage collection, then every object
+    made so far (Drake's, numba's, the built diagram's) moved out of the
+    collector's reach (``gc.freeze``), so that its later collections scan
+    only what the loop makes.  Measured on the Franka controller: one update
+    of 269 ms at 0.7 s into a three-process run (the collector walking the
+    whole heap), then 117 and 35 ms, each a burst of expired commands."""
+    gc.collect()
+    gc.freeze()
 
 
 def verbose_logging(enabled: bool) -> None:

@@ -16,7 +16,7 @@ from ..outputs.files import json_safe
 from ..resolution.bench import resolve_sensor
 from ..scenario import load_scenario
 from .common import (EXIT_OK, ArgumentParser, BadInput, Interrupted, positive_seconds, run_app)
-from .hardware import MAX_CHANNEL, StopSignals, channel_prefix, open_lcm, verbose_logging
+from .hardware import MAX_CHANNEL, StopSignals, channel_prefix, freeze_heap, open_lcm, verbose_logging
 
 #: The longest channel suffix of the motion capture.
 SUFFIX = "_GROUND_TRUTH_POSE"
@@ -96,6 +96,7 @@ def _main(argv) -> int:
                          skew_ppm=args.clock_skew, lost_after=args.lost_after)
     except KeyboardInterrupt:
         raise Interrupted("interrupted before the motion capture started: nothing published") from None
+    freeze_heap()
     with StopSignals() as stop:
         report = node.run(args.duration, should_stop=stop.stop, report_period=args.report_period)
     print(json.dumps(json_safe(report)), flush=True)

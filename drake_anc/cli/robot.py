@@ -23,7 +23,7 @@ from ..scenario import load_scenario
 from .common import (EXIT_DIVERGED, EXIT_NO_PEER, EXIT_OK, ArgumentParser, BadInput, Interrupted,
                      nonnegative_number, nonnegative_seconds, one_line, positive_rate, positive_seconds, run_app)
 from .hardware import (EXIT_PEER_LOST, MAX_CHANNEL, DropMessages, StopSignals, apply_rt_priority, channel_prefix,
-                       open_lcm, rt_priority, verbose_logging)
+                       freeze_heap, open_lcm, rt_priority, verbose_logging)
 
 #: ``--driver franka``: the control loop ended (a command the driver refuses, a
 #: non-finite torque, or a reflex of the arm); the driver ran its automatic error
@@ -236,6 +236,7 @@ def _open_side(args, build, scenario, cfg):
             print(f"Meshcat: {meshcat.web_url()}", flush=True)
     except KeyboardInterrupt:
         raise Interrupted("interrupted before the robot started: nothing written") from None
+    freeze_heap()
     return side
 
 

@@ -8,6 +8,7 @@ import numpy as np
 
 from ..resolution import ResolvedScenario
 from ..resolution.gains import weight_step_factor
+from ..resolution.sampling import delay_step_scale
 from .command_limits import command_limiter
 from .estimator import KinematicParameterEstimator
 from .pose_prediction import sensor_model, with_offset
@@ -83,7 +84,8 @@ def add_adaptive_nn_controller(builder, station, trajectory, resolved: ResolvedS
     if w.enabled:
         weights = builder.AddNamedSystem("weight_adaptation", RbfWeightAdaptation(
             network.num_nodes, n, w.gain, w.weight_bound, w.initial_weight, period=period,
-            lag_factor=weight_step_factor(resolved.sampling.lag) if period > 0 else 1.0))
+            lag_factor=(weight_step_factor(resolved.sampling.lag) * (delay_step_scale(resolved.sampling) or 1.0)
+                        if period > 0 else 1.0)))
         connect(torque.GetOutputPort("S"), weights.GetInputPort("S"))
         connect(torque.GetOutputPort(torque.weight_error), weights.GetInputPort("e2"))
         connect(weights.GetOutputPort("W_hat"), torque.GetInputPort("W_hat"))

@@ -170,6 +170,11 @@ class RbfWeightAdaptation(LeafSystem):
             context.get_continuous_state_vector().CopyToVector(), self._S.Eval(context), self._e2.Eval(context),
             self._gain, self._Wm))
 
+    @property
+    def lag_factor(self) -> float:
+        """The factor on the fixed-rate step's margin (the drive's lag, a delay budget's scale)."""
+        return self._lag_factor
+
     def _update(self, context, discrete_state):
         G = self._feedback_gain.Eval(context) if self._feedback_gain.HasValue(context) else self._no_gain
         if self._lag_factor != 1.0:  # STEP_MARGIN G_j -> STEP_MARGIN (lag_factor G_j): the drive's lag

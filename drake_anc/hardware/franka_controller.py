@@ -26,7 +26,7 @@ from drake import lcmt_panda_status
 from .. import scenario as sc
 from ..controller.command_limits import LIMIT_MARGIN
 from ..resolution import resolve, sampling_rule
-from ..resolution.sampling import weight_loop_warning
+from ..resolution.sampling import delay_step_scale, weight_loop_limit, weight_loop_warning
 from .controller_side import ControllerNodeBase, ControllerSideConfig, controller_period, fixed_rate_scenario
 from .errors import SetupError
 from .franka_driver import KD, NDOF, PERIOD, FrankaDriverConfig, franka_scenario
@@ -484,6 +484,11 @@ def with_command_delay(resolved, delay_budget: int = 1):
         log.warning("controller: %s", report.message())
     if c.network.enabled and (line := weight_loop_warning(report)) is not None:
         log.warning("controller: %s", line)
+    elif c.network.enabled and (scale := delay_step_scale(report)) < 1.0:
+        log.warning("controller: controller.network: law (26)'s fixed-rate step scaled by %.3g for %s (its "
+                    "stiffest mode's loop then stable below h * lambda_max = %.3g, against %.3g here; "
+                    "docs/sampling.md, a delay of several ticks)", scale, _ticks(delay_budget),
+                    weight_loop_limit(report.lag, report.command_delay, scale), report.h_lambda)
     return replace(resolved, sampling=report)
 
 

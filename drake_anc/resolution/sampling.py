@@ -117,7 +117,7 @@ def weight_loop_matrix(g, r, a, command_delay: int = 0):
     return A
 
 
-def weight_loop_limit(lag: "DriveLag", command_delay: int = 0) -> float:
+def weight_loop_limit(lag: "DriveLag", command_delay: int = 0, step_scale: float = 1.0) -> float:
     """The largest ``h lambda`` of a mode at which law (26)'s fixed-rate step,
     scaled for the drive (``STEP_MARGIN a / ((1 + a) steps)`` of ``G``,
     ``resolution.gains.weight_step_factor``), keeps the mode's sampled loop
@@ -135,7 +135,8 @@ def weight_loop_limit(lag: "DriveLag", command_delay: int = 0) -> float:
     relative), 0 where the slow modes are unstable already (the delay past
     the step's margin).  For a controller ``steps`` times faster than the
     drive the limit shrinks by ``steps``, as the drive's own limits do
-    (:func:`held_loop_limits`; with a delay not modelled).
+    (:func:`held_loop_limits`; with a delay not modelled).  ``step_scale``:
+    the step scaled down further (:func:`delay_step_scale`).
 
     Raises:
         ValueError: a delay that is not a whole number of samples >= 0, or a
@@ -143,7 +144,7 @@ def weight_loop_limit(lag: "DriveLag", command_delay: int = 0) -> float:
     d = _delay(command_delay)
     _refuse_fast_controller(lag, d)
     a = float(lag.a)
-    r = STEP_MARGIN * a / (1.0 + a)
+    r = STEP_MARGIN * a / (1.0 + a) * float(step_scale)
 
     def stable(g):
         return np.max(np.abs(np.linalg.eigvals(weight_loop_matrix(g, r, a, d))), axis=-1) < 1.0
@@ -157,6 +158,39 @@ def weight_loop_limit(lag: "DriveLag", command_delay: int = 0) -> float:
     return lo / float(lag.steps)
 
 
+#: Under a delay budget of several ticks the weight step keeps the stiffest
+#: mode's ``h lambda`` below this share of its loop's limit (:func:`delay_step_scale`).
+DELAY_STEP_MARGIN = 0.8
+
+
+def delay_step_scale(report: "SamplingReport") -> float:
+    """The factor on law (26)'s fixed-rate step (beyond the drive's,
+    ``resolution.gains.weight_step_factor``) that keeps the stiffest mode's
+    weight loop stable with the report's delay, ``command_delay >= 2`` ticks
+    (a budget beyond the protocol's one tick, docs/sampling.md, "A delay of
+    several ticks"): the largest in (0, 1] whose :func:`weight_loop_limit`
+    is at least ``h lambda_max / DELAY_STEP_MARGIN`` (bisected to 1e-3).  A
+    smaller step is a slower integral, not another law: the slow modes'
+    limit on the step only rises.  1 without a drive or with at most one
+    tick of delay (the step as it was designed); 0 where no step reaches it
+    (``h lambda_max`` past the held loop's own limit at that delay, which the
+    sampling rule refuses)."""
+    if report.lag is None or report.command_delay < 2:
+        return 1.0
+    need = report.h_lambda / DELAY_STEP_MARGIN
+
+    def enough(scale):
+        return weight_loop_limit(report.lag, report.command_delay, scale) >= need
+
+    if enough(1.0):
+        return 1.0
+    lo, hi = 0.0, 1.0
+    while hi - lo > 1e-3:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if enough(mid) else (lo, mid)
+    return lo
+
+
 def _delay_words(d: int) -> str:
     return "the protocol's tick of delay" if d == 1 else f"{d} ticks of delay"
 
@@ -166,7 +200,7 @@ def weight_loop_warning(report: "SamplingReport") -> Optional[str]:
     :func:`weight_loop_limit` (a drive in the loop; None otherwise)."""
     if report.lag is None:
         return None
-    limit = weight_loop_limit(report.lag, report.command_delay)
+    limit = weight_loop_limit(report.lag, report.command_delay, delay_step_scale(report) or 1.0)
     if report.h_lambda < limit:
         return None
     d = report.command_delay

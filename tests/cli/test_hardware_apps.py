@@ -745,3 +745,16 @@ def test_two_processes_over_udp_kill_brake_and_resume(tmp_path):
     # brake the arm on a loaded machine and add their own error: 0.26 with
     # six other jobs sharing the two cores (load average about 4), so half.
     assert ep[t > resumed_at].max() < 0.5 * first_transient
+
+
+def test_freeze_heap_leaves_the_objects_made_so_far_out_of_the_collectors_reach():
+    """The real-time apps' last step before their loop (``cli.hardware.freeze_heap``)."""
+    import gc
+
+    from drake_anc.cli.hardware import freeze_heap
+    before = gc.get_freeze_count()
+    try:
+        freeze_heap()
+        assert gc.get_freeze_count() > max(before, 1000)
+    finally:
+        gc.unfreeze()

@@ -27,6 +27,7 @@ from franka_support import InProcess, panda_mocap
 from drake_anc.cli.common import EXIT_BAD_INPUT, EXIT_NO_PEER
 from drake_anc.hardware import franka_driver as fd
 from drake_anc.hardware.errors import SetupError
+from drake_anc.hardware.controller_side import build_controller_diagram
 from drake_anc.hardware.franka_controller import (REST_H_LAMBDA, FrankaControllerConfig, FrankaControllerNode,
                                                   RestCommand, RobotClock, decode_franka_status,
                                                   franka_controller_scenario, with_command_delay)
@@ -377,6 +378,14 @@ def test_the_sampling_rule_at_the_budget_warns_as_the_limits_say(panda_lab, capl
     assert three.command_delay == 3 and three.stable and three.stable_limit == pytest.approx(0.2731, abs=1e-4)
     (line,) = weight_warnings(caplog)
     assert "h * lambda_max = 0.24 reaches 0.109" in line and "3 ticks of delay" in line
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="drake_anc.hardware.controller"):
+        two = with_command_delay(panda_lab, 2)
+    (line,) = weight_warnings(caplog)  # at 2 ticks the step is scaled instead, and said so
+    assert "step scaled by 0.356 for a delay budget of 2 ticks" in line and "stable below h * lambda_max = 0.3" in line
+    weights = build_controller_diagram(two).GetSubsystemByName("weight_adaptation")
+    unscaled = build_controller_diagram(with_command_delay(panda_lab)).GetSubsystemByName("weight_adaptation")
+    assert weights.lag_factor == pytest.approx(0.356 * unscaled.lag_factor, rel=2e-3)
 
 
 def test_the_sampling_rule_at_the_budget_refuses_and_names_the_factor_on_k1(panda_lab):

@@ -15,7 +15,8 @@ import pytest
 
 from drake_anc.resolution import resolve, sampling_rule
 from drake_anc.resolution.sampling import (STEP_MARGIN, DriveLag, drive_lag, held_loop_limits, minimum_rate,
-                                           numeric_held_loop_limits, weight_loop_limit, weight_loop_warning)
+                                           numeric_held_loop_limits, weight_loop_limit, weight_loop_warning,
+                                           DELAY_STEP_MARGIN, SamplingReport, delay_step_scale)
 from drake_anc.scenario import load_scenario
 
 #: libfranka's 30 Hz low-pass at 1 kHz (a = 0.159 per tick).
@@ -106,13 +107,13 @@ def test_the_smooth_limit_separates_a_loop_that_settles_from_one_that_rings(d):
     assert sign_changes(held_loop(1.1 * smooth, d, FRANKA.a, 3000), 200) >= 4
 
 
-def weight_loop(g, d, a, steps):
+def weight_loop(g, d, a, steps, scale=1.0):
     """One mode of law (26)'s lag-scaled fixed-rate step behind the drive,
     stepped from ``e = 1``: the command ``u[k] = N[k] - g e[k]``, acting on
     the drive ``d`` ticks late, ``y[k+1] = y[k] + a (u[k-d] - y[k])``,
     ``e[k+1] = e[k] + y[k]``, ``N[k+1] = N[k] - g r e[k]``, ``r`` the step
-    ``STEP_MARGIN a / (1 + a)``; returns ``e``."""
-    r = STEP_MARGIN * a / (1.0 + a)
+    ``STEP_MARGIN a / (1 + a)`` (times ``scale``); returns ``e``."""
+    r = STEP_MARGIN * a / (1.0 + a) * scale
     e, u = np.zeros(steps + 1), np.zeros(steps + 1)
     e[0], N, y = 1.0, 0.0, 0.0
     for k in range(steps):
@@ -169,3 +170,26 @@ def test_the_report_and_the_warning_at_several_ticks():
     assert weight_loop_warning(replace(report, command_delay=1)) is None
     assert "unstable on every mode" in weight_loop_warning(replace(report, command_delay=8))
     assert not replace(report, command_delay=4).stable  # 0.223
+
+
+def report_at(h_lambda, d, lag=FRANKA):
+    return SamplingReport(period=1e-3, robust_slope=0.0, max_eigenvalue=h_lambda / 1e-3, h_lambda=h_lambda,
+                          effective_epsilon=math.inf, lag=lag, command_delay=d)
+
+
+def test_a_delay_budget_scales_the_weight_step_until_the_stiffest_mode_is_stable():
+    """panda_lab's stiffest mode (h lambda 0.24) at a budget of 2 ticks: the
+    weight step scaled by about 0.36 brings its loop's limit to 0.24 / 0.8
+    (simulated: the mode decays at that step and grows at the unscaled one);
+    no scale at one tick or without a drive; 0 where the held loop itself
+    leaves no room (3 ticks: its limit 0.273 < 0.24 / 0.8)."""
+    scale = delay_step_scale(report_at(0.24, 2))
+    assert 0.3 < scale < 0.4
+    assert weight_loop_limit(FRANKA, 2, scale) >= 0.24 / DELAY_STEP_MARGIN
+    assert weight_loop_limit(FRANKA, 2, scale + 0.01) < 0.24 / DELAY_STEP_MARGIN  # the largest such step
+    assert growth(weight_loop(0.24, 2, FRANKA.a, 40000, scale), 1000) < 0.2
+    assert growth(weight_loop(0.24, 2, FRANKA.a, 40000), 1000) > 5.0
+    assert delay_step_scale(report_at(0.24, 1)) == 1.0 and delay_step_scale(report_at(0.24, 3, lag=None)) == 1.0
+    assert delay_step_scale(report_at(0.1, 2)) == 1.0  # soft enough already
+    assert delay_step_scale(report_at(0.24, 3)) == 0.0
+    assert weight_loop_warning(report_at(0.24, 2)) is None  # the scaled step is stable: nothing to warn of
