@@ -6,7 +6,6 @@ the checks before anything runs, and its exit codes."""
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import sys
@@ -23,7 +22,7 @@ from .common import (EXIT_BAD_INPUT, EXIT_DIVERGED, EXIT_INTERNAL, EXIT_NO_PEER,
                      Interrupted, nonnegative_number, nonnegative_seconds, one_line, positive_rate, positive_seconds,
                      run_app)
 from .hardware import (EXIT_PEER_LOST, DropMessages, StopSignals, apply_rt_priority, channel_prefix, freeze_heap,
-                       nonnegative_int, open_lcm, rt_priority, verbose_logging)
+                       nonnegative_int, open_lcm, rt_priority, verbose_logging, whole_number)
 
 
 def parser() -> ArgumentParser:
@@ -82,13 +81,7 @@ def parser() -> ArgumentParser:
 
 def delay_ticks(text):
     """argparse type: a whole number of ticks >= 1 (``--delay-budget``)."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number of ticks, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1 (the protocol's own tick), got {text!r}")
-    return v
+    return whole_number(text, 1, "a whole number of ticks", " (the protocol's own tick)")
 
 
 def main(argv=None) -> int:

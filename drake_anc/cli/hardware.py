@@ -104,15 +104,20 @@ def rt_priority(text):
     return v
 
 
-def nonnegative_int(text):
-    """argparse type: a whole number >= 0."""
+def whole_number(text, minimum: int = 0, what: str = "a whole number", why: str = ""):
+    """argparse type: a whole number >= ``minimum`` (``what`` names it, ``why`` says why the minimum)."""
     try:
         v = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    if v < minimum:
+        raise argparse.ArgumentTypeError(f"must be >= {minimum}{why}, got {text!r}")
     return v
+
+
+def nonnegative_int(text):
+    """argparse type: a whole number >= 0."""
+    return whole_number(text)
 
 
 def channel_prefix(text):

@@ -89,17 +89,26 @@ def tracking(robot_npz, scenario, transient):
     m = min(len(t), len(ref.logs["t"]))
     t, p = t[:m], p[:m]
     p_ref, pd = ref.logs["p"][:m], ref.logs["pd"][:m]
+    return compare_tracking(t, p, p_ref, pd, transient, ref.diverged)
+
+
+def compare_tracking(t, p, p_ref, pd, transient, diverged, **extra):
+    """The figures of :func:`tracking` (and :func:`franka_tracking`) from the
+    LCM run's ``p``, the in-diagram ``p_ref`` and the reference ``pd`` at the
+    times ``t``, after ``transient`` (the whole run if it ends before)."""
     after = t >= transient
     whole = not np.any(after)
     if whole:
         after = np.ones_like(t, dtype=bool)
     dp, ep_lcm, ep_ref = (np.linalg.norm(p - p_ref, axis=1), np.linalg.norm(pd - p, axis=1),
                           np.linalg.norm(pd - p_ref, axis=1))
-    return {"transient": transient, "whole_run": bool(whole), "compared_samples": int(np.sum(after)),
-            "in_diagram_diverged": bool(ref.diverged),
-            "max_p_minus_p_diagram": float(dp[after].max()) if after.any() else None,
-            "max_tracking_error_lcm": float(ep_lcm[after].max()) if after.any() else None,
-            "max_tracking_error_diagram": float(ep_ref[after].max()) if after.any() else None}, \
+    some = bool(after.any())
+    return {"transient": transient, "whole_run": bool(whole), "compared_samples": int(np.sum(after)), **extra,
+            "in_diagram_diverged": bool(diverged),
+            "max_p_minus_p_diagram": float(dp[after].max()) if some else None,
+            "rms_p_minus_p_diagram": float(np.sqrt(np.mean(dp[after] ** 2))) if some else None,
+            "max_tracking_error_lcm": float(ep_lcm[after].max()) if some else None,
+            "max_tracking_error_diagram": float(ep_ref[after].max()) if some else None}, \
         (t, dp, ep_lcm, ep_ref)
 
 
@@ -385,19 +394,7 @@ def franka_tracking(robot_npz, scenario, transient):
     def at(x):  # the in-diagram signal at the arm's (shifted) log times
         return np.column_stack([np.interp(t, t_ref, x[:, i]) for i in range(3)])
     p_ref, pd = at(scored_position(ref.logs)), at(ref.logs["pd"])
-    after = t >= transient
-    whole = not np.any(after)
-    if whole:
-        after = np.ones_like(t, dtype=bool)
-    dp, ep_lcm, ep_ref = (np.linalg.norm(p - p_ref, axis=1), np.linalg.norm(pd - p, axis=1),
-                          np.linalg.norm(pd - p_ref, axis=1))
-    return {"transient": transient, "whole_run": bool(whole), "compared_samples": int(np.sum(after)),
-            "origin_s": t0, "in_diagram_diverged": bool(ref.diverged),
-            "max_p_minus_p_diagram": float(dp[after].max()) if after.any() else None,
-            "rms_p_minus_p_diagram": float(np.sqrt(np.mean(dp[after] ** 2))) if after.any() else None,
-            "max_tracking_error_lcm": float(ep_lcm[after].max()) if after.any() else None,
-            "max_tracking_error_diagram": float(ep_ref[after].max()) if after.any() else None}, \
-        (t, dp, ep_lcm, ep_ref)
+    return compare_tracking(t, p, p_ref, pd, transient, ref.diverged, origin_s=t0)
 
 
 # ---------------------------------------------------------------- the machine

@@ -409,11 +409,13 @@ def test_the_sampling_rule_at_the_budget_refuses_and_names_the_factor_on_k1(pand
         with_command_delay(scaled(factor + 0.003), 4)
 
 
-def test_the_app_refuses_a_bad_delay_budget_and_runs_at_a_good_one(capsys, caplog):
+def test_the_app_refuses_a_bad_delay_budget_and_runs_at_a_good_one(panda_lab, capsys, caplog):
     """``apps/controller.py --delay-budget``: exit 2 and one line for 0, -1,
     'x' and on the other driver; on panda_lab 4 ticks refused before
     anything runs (the same line), 3 warned of (the network's step) and
-    started (here waiting for a driver that never comes: exit 5)."""
+    started (here waiting for a driver that never comes: exit 5).  (The
+    ``panda_lab`` fixture has the Panda's file parsed already: Drake's parser
+    notes once per process what it ignores, a warning line of its own.)"""
     url = f"udpm://239.255.76.67:{random.randint(20000, 30000)}?ttl=0"
     cases = [(["--delay-budget", "2"], ["--delay-budget is an option of --driver franka"]),
              (["--driver", "franka", "--delay-budget", "0"], ["--delay-budget", "must be >= 1"]),
