@@ -29,8 +29,15 @@ Job = Tuple[str, str, dict]
 
 def silence_dask_logs():
     """Dask's shutdown chatter (CancelledError, closed streams, killed
-    workers) after an interrupt is not for the user."""
-    for name in ("distributed", "tornado", "asyncio"):
+    workers) after an interrupt is not for the user.  Each logger of the
+    three families is silenced, not only its root: Dask's logging config
+    gives some children levels of their own (``tornado.application:
+    error``), which a parent's level does not override (CI once showed a
+    ``tornado.application`` traceback from distributed's ``sync`` after a
+    Ctrl-C)."""
+    families = ("distributed", "tornado", "asyncio")
+    names = [n for n in list(logging.root.manager.loggerDict) if n.split(".")[0] in families]
+    for name in (*families, *names):
         logging.getLogger(name).setLevel(logging.CRITICAL + 1)
 
 

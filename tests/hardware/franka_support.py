@@ -9,6 +9,8 @@ path)."""
 from __future__ import annotations
 
 import struct
+import threading
+import time
 
 import numpy as np
 from pydrake.lcm import DrakeLcm
@@ -194,3 +196,35 @@ def check_robot_outcome(code, report, err, ticks):
         # 8 commands (docs/hardware.md, "Three terminals": the answers come
         # ticks late there).  The loop ran: commands came and were applied.
         assert c["received"] >= 1 and c["command_ticks"] >= 1, c
+
+
+class StdoutLines:
+    """The lines a process writes to its stdout (``stdout=PIPE``, text),
+    read on a thread: a test waits for one (:meth:`wait_for`: the
+    controller's "ready", its diagram built and warmed up) and still has
+    them all at the end (:meth:`text`)."""
+
+    def __init__(self, proc):
+        self.proc, self.lines = proc, []
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self):
+        with self.proc.stdout:  # closed at its end (the process ended)
+            for line in self.proc.stdout:
+                self.lines.append(line)
+
+    def wait_for(self, text, timeout=120.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if any(text in line for line in list(self.lines)):
+                return
+            if self.proc.poll() is not None and not self._thread.is_alive():
+                raise AssertionError(f"the process ended (exit {self.proc.returncode}) before {text!r}")
+            time.sleep(0.05)
+        raise AssertionError(f"no {text!r} within {timeout:g} s")
+
+    def text(self, timeout=30.0) -> str:
+        """Everything it wrote, once it has ended."""
+        self._thread.join(timeout)
+        return "".join(self.lines)

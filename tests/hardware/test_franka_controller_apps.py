@@ -15,7 +15,7 @@ import pytest
 from pydrake.lcm import DrakeLcm
 
 from app_support import REPO, app_command, assert_one_line, run_here
-from franka_support import StandInMocap, check_robot_outcome, panda_mocap
+from franka_support import StandInMocap, StdoutLines, check_robot_outcome, panda_mocap
 
 from drake_anc.cli.common import EXIT_BAD_INPUT, EXIT_PEER_LOST
 from drake_anc.scenario import load_scenario
@@ -84,15 +84,17 @@ def test_two_processes_over_udp_with_a_stand_in_motion_capture(tmp_path, scenari
                                   cwd=REPO, stdout=subprocess.PIPE, stderr=logs["controller"], text=True,
                                   stdin=subprocess.DEVNULL)
     robot = None
+    controller_lines = StdoutLines(controller)
     try:
+        controller_lines.wait_for("controller: ready")  # its diagram built and warmed up: it listens
         deadline = time.monotonic() + 120
-        time.sleep(1.0)
         robot = subprocess.Popen(app_command("robot", "--driver", "franka", "--duration", "2", *common),
                                  cwd=REPO, stdout=subprocess.PIPE, stderr=logs["robot"], text=True,
                                  stdin=subprocess.DEVNULL)
         robot_out, _ = robot.communicate(timeout=max(1.0, deadline - time.monotonic()))
         ended = time.monotonic()
-        controller_out, _ = controller.communicate(timeout=30)
+        controller.wait(timeout=30)
+        controller_out = controller_lines.text()
         silent_for = time.monotonic() - ended
         for f in logs.values():
             f.seek(0)
@@ -102,7 +104,7 @@ def test_two_processes_over_udp_with_a_stand_in_motion_capture(tmp_path, scenari
         for proc in (robot, controller):
             if proc is not None and proc.poll() is None:
                 proc.kill()
-                proc.communicate(timeout=30)
+                proc.wait(timeout=30)
         thread.join(timeout=5)
         for f in logs.values():
             f.close()

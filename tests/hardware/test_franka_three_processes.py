@@ -13,7 +13,7 @@ import time
 import pytest
 
 from app_support import REPO, app_command
-from franka_support import check_robot_outcome, panda_mocap
+from franka_support import StdoutLines, check_robot_outcome, panda_mocap
 
 from drake_anc.cli.common import EXIT_INTERRUPTED, EXIT_OK, EXIT_PEER_LOST
 
@@ -45,11 +45,14 @@ def test_robot_motion_capture_and_controller_as_three_processes(tmp_path):
                                        stderr=logs[name], text=True, stdin=subprocess.DEVNULL)
     try:
         start("controller", "--driver", "franka", "--idle-exit", "2")
+        controller_lines = StdoutLines(procs["controller"])
         start("mocap", "--clock-skew", "1000", "--clock-offset", "86400")
-        time.sleep(1.0)
+        controller_lines.wait_for("controller: ready")  # its diagram built and warmed up: it listens
+        time.sleep(1.0)  # the motion capture's imports
         start("robot", "--driver", "franka", "--duration", "2")
         robot_out, _ = procs["robot"].communicate(timeout=150)
-        controller_out, _ = procs["controller"].communicate(timeout=30)
+        procs["controller"].wait(timeout=30)
+        controller_out = controller_lines.text()
         procs["mocap"].send_signal(signal.SIGTERM)
         mocap_out, _ = procs["mocap"].communicate(timeout=30)
         for f in logs.values():
@@ -59,7 +62,7 @@ def test_robot_motion_capture_and_controller_as_three_processes(tmp_path):
         for proc in procs.values():
             if proc.poll() is None:
                 proc.kill()
-                proc.communicate(timeout=30)
+                proc.wait(timeout=30)
         for f in logs.values():
             f.close()
     assert procs["controller"].returncode == EXIT_PEER_LOST, err["controller"]

@@ -130,3 +130,24 @@ def test_the_local_cluster_starts_quietly_beside_another_on_the_dashboards_port(
             executor.close()
     finally:
         held.close()
+
+
+def test_silencing_dask_reaches_the_loggers_its_config_gives_levels_of_their_own():
+    """Dask's logging config sets ``tornado.application`` to ``error``
+    itself, which a parent's level does not override: after an interrupt
+    its traceback (from distributed's ``sync``) reached the user once."""
+    import logging
+
+    import distributed  # noqa: F401 - its logging config
+
+    from drake_anc.studies.runner import silence_dask_logs
+    names = [n for n in list(logging.root.manager.loggerDict) if n.split(".")[0] in ("distributed", "tornado")]
+    names += ["tornado.application", "distributed.client"]
+    saved = {n: logging.getLogger(n).level for n in names}
+    try:
+        assert logging.getLogger("tornado.application").getEffectiveLevel() <= logging.ERROR
+        silence_dask_logs()
+        assert all(logging.getLogger(n).getEffectiveLevel() > logging.CRITICAL for n in names)
+    finally:
+        for n, level in saved.items():
+            logging.getLogger(n).setLevel(level)
