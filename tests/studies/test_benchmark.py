@@ -12,6 +12,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from app_support import REPO, assert_one_line, patch_everywhere, run_here, tree
@@ -21,6 +22,25 @@ from drake_anc.studies.benchmark.measure import SAMPLED_CASES
 
 
 ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.slow
+def test_the_older_checkout_is_timed_alternately_with_this_one(tmp_path):
+    """``--compare-with``: each repeat times the older checkout and this one
+    in a subprocess of their own, one after the other (here this checkout as
+    its own "older" one: the same code both ways), so that the ratio is of
+    runs made side by side; each subprocess imported the checkout it was given."""
+    out = tmp_path / "bench"
+    proc = subprocess.run([sys.executable, str(ROOT / "apps" / "benchmark.py"), "--quick", "--no-arms", "--repeats",
+                           "2", "--compare-with", str(ROOT), "--out", str(out)],
+                          capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    older = json.loads((out / "results.json").read_text())["older_checkout"]
+    assert older["interleaved_repeats"] == 2 and len(older["rows"]) == 2
+    for row in older["rows"]:
+        assert len(row["runs"]) == len(row["older_runs"]) == 2
+        assert row["speedup"] == pytest.approx(np.median(row["older_runs"]) / np.median(row["runs"]))
+    assert "(alternated, 2 runs each)" in (out / "results.md").read_text()
 
 
 @pytest.mark.slow

@@ -29,6 +29,7 @@ from ...controller.torque_controller import AdaptiveNeuralTorqueController
 from ...controller.weight_adaptation import RbfWeightAdaptation
 from ...core.layout import POSE_SIZE, REFERENCE_SIZE
 from ...outputs.metrics import STEADY_AFTER, tracking_metrics
+from ...paths import PACKAGE
 from ...resolution import ResolvedScenario, resolve, resolve_robot
 from ...resolution.gains import arm_loop, loop_stiffness, scenario_path, section_v_reference
 from ...run import simulate_closed_loop
@@ -645,33 +646,52 @@ print("RESULT " + json.dumps(rows))
 """
 
 
-def bench_older_checkout(cfg: BenchmarkConfig, current: dict, log=print) -> dict:
-    """Continuous Section V and the 2 kHz fixed-rate controller timed in an
-    older checkout (``cfg.compare_with``), in a subprocess of this run; its
-    scenario schema is its own (the older files use ``controller: {...}``
-    without tags)."""
-    cases = {"continuous": "duration: DURATION\n",
-             "sampled_2kHz": "duration: DURATION\ncontroller: {sample_rate_hz: 2000}\n"}
-    older = Path(cfg.compare_with).resolve()
-    env = dict(os.environ, PYTHONPATH=str(older))
-    # cwd: with -c, the current folder comes first on sys.path (it must be the older checkout's)
-    r = subprocess.run([sys.executable, "-c", _OLDER, json.dumps(cases), str(cfg.repeats), repr(cfg.sim_seconds)],
-                       capture_output=True, text=True, env=env, timeout=3600, cwd=older)
+def _time_checkout(root: Path, cases: dict, cfg: BenchmarkConfig) -> Tuple[Optional[dict], str]:
+    """One run of each case in the checkout at ``root`` (a subprocess with
+    that checkout first on its path): ``({case: [wall s per simulated s]},
+    "")``, or ``(None, why it failed)``."""
+    env = dict(os.environ, PYTHONPATH=str(root))
+    # cwd: with -c, the current folder comes first on sys.path (it must be the checkout's)
+    r = subprocess.run([sys.executable, "-c", _OLDER, json.dumps(cases), "1", repr(cfg.sim_seconds)],
+                       capture_output=True, text=True, env=env, timeout=3600, cwd=root)
     line = next((x for x in r.stdout.splitlines() if x.startswith("RESULT ")), None)
     if r.returncode != 0 or line is None:
-        return {"checkout": cfg.compare_with, "failed": " ".join((r.stderr or r.stdout).split())[-400:]}
-    walls = json.loads(line[len("RESULT "):])
+        return None, " ".join((r.stderr or r.stdout).split())[-400:]
     imported = next((x for x in r.stdout.splitlines() if x.startswith("CHECKOUT ")), "")[len("CHECKOUT "):]
-    if not Path(imported).resolve().is_relative_to(older):
-        return {"checkout": cfg.compare_with, "failed": f"the subprocess imported {imported}, not the older checkout"}
-    out = {"checkout": cfg.compare_with, "imported": imported, "rows": []}
-    for key, values in walls.items():
-        older = _median(values)
-        now = current[key]
+    if not Path(imported).resolve().is_relative_to(root):
+        return None, f"the subprocess imported {imported}, not the checkout at {root}"
+    return json.loads(line[len("RESULT "):]), ""
+
+
+def bench_older_checkout(cfg: BenchmarkConfig, current: dict, log=print) -> dict:
+    """Continuous Section V and the 2 kHz fixed-rate controller timed in an
+    older checkout (``cfg.compare_with``) and in this one, alternately, one
+    subprocess each per repeat (so that a change of the machine's speed
+    during the run does not masquerade as a difference: measured one after
+    the other, a drifting machine once read 0.69x where interleaved runs gave
+    1.09x); each checkout's scenario schema is its own (the older files use
+    ``controller: {...}`` without tags).  ``current``: this run's in-process
+    figures, reported beside them."""
+    cases = {"continuous": "duration: DURATION\n",
+             "sampled_2kHz": "duration: DURATION\ncontroller: {sample_rate_hz: 2000}\n"}
+    roots = {"older": Path(cfg.compare_with).resolve(), "this": PACKAGE.parent.resolve()}
+    walls = {name: {key: [] for key in cases} for name in roots}
+    for _ in range(cfg.repeats):
+        for name, root in roots.items():
+            result, failed = _time_checkout(root, cases, cfg)
+            if result is None:
+                return {"checkout": cfg.compare_with, "failed": f"{name} checkout: {failed}"}
+            for key, values in result.items():
+                walls[name][key] += values
+    out = {"checkout": cfg.compare_with, "interleaved_repeats": cfg.repeats, "rows": []}
+    for key in cases:
+        older, now = _median(walls["older"][key]), _median(walls["this"][key])
         out["rows"].append({"case": key, "older_wall_s_per_sim_s": older, "older_realtime_factor": 1.0 / older,
                             "wall_s_per_sim_s": now, "realtime_factor": 1.0 / now, "speedup": older / now,
-                            "older_runs": values})
-        log(f"  older checkout, {key}: {1.0 / older:.2f}x real time (now {1.0 / now:.2f}x, {older / now:.2f}x faster)")
+                            "older_runs": walls["older"][key], "runs": walls["this"][key],
+                            "in_process_realtime_factor": 1.0 / current[key]})
+        log(f"  older checkout, {key}: {1.0 / older:.2f}x real time (this one, interleaved: {1.0 / now:.2f}x, "
+            f"{older / now:.2f}x faster)")
     return out
 
 

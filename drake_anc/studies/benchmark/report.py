@@ -63,6 +63,7 @@ def headline_rows(results: dict) -> list:
     if older and "rows" in older:
         for r in older["rows"]:
             rows.append(f"| {r['case']}, real-time factor: this checkout against `{older['checkout']}` "
+                        f"(alternated, {older.get('interleaved_repeats', 1)} runs each) "
                         f"| {r['realtime_factor']:.2f} | {r['older_realtime_factor']:.2f} | "
                         f"**{r['speedup']:.2f}x faster** |")
     elif older:
