@@ -6,6 +6,7 @@ it publishes and its exit codes."""
 
 from __future__ import annotations
 
+import argparse
 import datetime
 import functools
 import json
@@ -17,7 +18,7 @@ from .. import scenario as sc
 from ..hardware import floor
 from ..hardware.controller_side import fixed_rate_scenario
 from ..hardware.errors import SetupError
-from ..hardware.franka_controller import franka_controller_scenario
+from ..hardware.franka_controller import franka_controller_scenario, with_command_delay
 from ..hardware.loop_measurement import (analyse, child_env, franka_figures, franka_tracking, load_average, machine,
                                          markdown, plot, private_url, ratios, run_franka_sides, run_sides,
                                          stop_processes, tracking)
@@ -28,13 +29,14 @@ from ..resolution import resolve
 from ..scenario import ScenarioError, dump_scenario, load_scenario
 from . import controller as controller_app
 from . import robot as robot_app
-from .common import (EXIT_DIVERGED, EXIT_INTERNAL, EXIT_NO_PEER, EXIT_OK, ArgumentParser, BadInput, Interrupted,
-                     nonnegative_seconds, one_line, positive_rate, positive_seconds, report_attempt, run_app)
-from .hardware import EXIT_PEER_LOST, apply_rt_priority, rt_priority
+from .common import (EXIT_DIVERGED, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_NO_PEER, EXIT_OK, ArgumentParser, BadInput,
+                     Interrupted, nonnegative_seconds, one_line, positive_rate, positive_seconds, report_attempt,
+                     run_app)
+from .hardware import EXIT_PEER_LOST, apply_rt_priority, rt_priority, whole_number
 
 #: The options of the two sides that this app sets itself.
-ROBOT_OWNED = ("--scenario", "--lcm-url", "--channel-prefix", "--rate", "--duration", "--telemetry")
-CONTROLLER_OWNED = ("--scenario", "--lcm-url", "--channel-prefix", "--rate", "--telemetry", "--idle-exit")
+ROBOT_OWNED = ("--scenario", "--lcm-url", "--channel-prefix", "--rate", "--duration", "--telemetry", "--driver")
+CONTROLLER_OWNED = ("--scenario", "--lcm-url", "--channel-prefix", "--rate", "--telemetry", "--idle-exit", "--driver")
 
 #: How the two sides are started (their apps' ``main``).
 PROGRAMS = {"robot": [sys.executable, "-m", "drake_anc.cli.robot"],
@@ -117,23 +119,21 @@ def _main(argv) -> int:
     controller_args = side_args(args.controller_arg, "controller", CONTROLLER_OWNED)
     check_rt_priority(args.rt_priority)
     s = load_scenario(args.scenario)
-    twin = None
-    if args.driver == "franka":
-        s.duration = args.duration
-        twin = franka_twin(s, args.rate)
+    s.duration = args.duration
     # The fixed-rate controller at the requested rate, as the controller side
-    # runs it (the rate-aware robust term where the plain one would be unstable).
-    elif isinstance(s.controller, sc.AdaptiveNn):
+    # runs it (the rate-aware robust term where the plain one would be unstable);
+    # under --driver franka the controller side adapts the scenario itself.
+    if args.driver != "franka" and isinstance(s.controller, sc.AdaptiveNn):
         s.controller.sample_rate_hz = 0.0  # whatever rate the file says: the loop's
         try:
             s, _ = fixed_rate_scenario(s, 1.0 / args.rate)
         except ScenarioError as e:
             raise ScenarioError(f"--rate: {e}") from None
-    s.duration = args.duration
     try:
         robot = resolve(s).robot
     except ScenarioError as e:
         raise ScenarioError(f"--duration/--rate: {e}") from None
+    twin = franka_twin(s, args.rate, delay_budget(controller_args)) if args.driver == "franka" else None
     if args.out is None:
         args.out = default_run_folder(default_root(), f"lcm_measure-{args.rate:g}hz", started)
     out = check_destination(args.out, args.force)
@@ -165,18 +165,34 @@ def _main(argv) -> int:
     return EXIT_OK
 
 
-def franka_twin(scenario, rate):
-    """``--driver franka``: the scenario as the controller runs it on the
-    Franka (:func:`~drake_anc.hardware.franka_controller.franka_controller_scenario`),
-    the in-diagram run's; refused (BadInput) at another rate than 1 kHz or
-    without a ``robot.sensor``."""
+def delay_budget(controller_args) -> int:
+    """The ``--delay-budget`` among the controller's extra arguments (1: the
+    protocol's tick); a bad one is :class:`BadInput`."""
+    for i, arg in enumerate(controller_args):
+        text = (arg.split("=", 1)[1] if arg.startswith("--delay-budget=") else
+                controller_args[i + 1] if arg == "--delay-budget" and i + 1 < len(controller_args) else None)
+        if text is not None:
+            try:
+                return whole_number(text, 1, "a whole number of ticks")
+            except argparse.ArgumentTypeError as e:
+                raise BadInput(f"--controller-arg --delay-budget: {e}") from None
+    return 1
+
+
+def franka_twin(scenario, rate, budget: int = 1):
+    """``--driver franka``: the resolved scenario the in-diagram run simulates,
+    the controller as it runs on the Franka
+    (:func:`~drake_anc.hardware.franka_controller.franka_controller_scenario`,
+    its sampling rule at the controller's delay budget:
+    :func:`~drake_anc.hardware.franka_controller.with_command_delay`);
+    refused (BadInput) at another rate than 1 kHz or without a ``robot.sensor``."""
     if abs(rate - 1000.0) > 1e-9:
         raise BadInput(f"--rate: drake-franka-driver runs at 1000 Hz, got {rate:g}")
     try:
-        twin, _ = franka_controller_scenario(scenario)
+        twin, _ = franka_controller_scenario(scenario, budget)
+        return with_command_delay(resolve(twin, warn=False), budget)
     except SetupError as e:
         raise BadInput(f"--scenario: {e}") from None
-    return twin
 
 
 def measure_into(folder: Path, args, scenario, robot, robot_args, controller_args, busy, started, command,
@@ -284,6 +300,10 @@ def franka_side_failure(sides) -> tuple:
         return EXIT_INTERNAL, (f"the controller side never said it was ready (exit {controller['exit_code']}): "
                                f"{without_error_prefix(controller['last_line'])}")
     r, c = robot["exit_code"], controller["exit_code"]
+    m = (sides.get("mocap") or {}).get("exit_code")
+    if m not in (None, EXIT_OK, EXIT_INTERRUPTED):  # it ends only when this app stops it
+        return EXIT_INTERNAL, (f"the motion capture failed (exit {m}): "
+                               f"{without_error_prefix(sides['mocap']['last_line'])}")
     if r == 0 and c == EXIT_PEER_LOST and not controller["stopped"]:
         return EXIT_OK, None
     if r == EXIT_DIVERGED:

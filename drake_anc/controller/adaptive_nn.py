@@ -84,7 +84,7 @@ def add_adaptive_nn_controller(builder, station, trajectory, resolved: ResolvedS
     if w.enabled:
         weights = builder.AddNamedSystem("weight_adaptation", RbfWeightAdaptation(
             network.num_nodes, n, w.gain, w.weight_bound, w.initial_weight, period=period,
-            lag_factor=(weight_step_factor(resolved.sampling.lag) * (delay_step_scale(resolved.sampling) or 1.0)
+            lag_factor=(weight_step_factor(resolved.sampling.lag) * delay_step_scale(resolved.sampling)
                         if period > 0 else 1.0)))
         connect(torque.GetOutputPort("S"), weights.GetInputPort("S"))
         connect(torque.GetOutputPort(torque.weight_error), weights.GetInputPort("e2"))

@@ -179,7 +179,8 @@ class ControllerStep:
         trajectory = self.diagram.GetSubsystemByName("trajectory")
         return trajectory.GetMyMutableContextFromRoot(self.context)
 
-    def _trajectory_states(self):
+    def trajectory_states(self):
+        """The trajectory block's discrete states (a relative path's latched start pose)."""
         ctx = self._trajectory_context()
         return [ctx.get_discrete_state(i).get_value().copy() for i in range(ctx.num_discrete_state_groups())]
 
@@ -189,14 +190,10 @@ class ControllerStep:
             ctx.SetDiscreteState(i, value)
 
     def state_arrays(self) -> Dict[str, np.ndarray]:
-        """Every state of the diagram (``xd_0``, ..., ``xc``), for a
-        checkpoint, and the trajectory's own (``trajectory_xd_0``, ...: the
-        start pose a relative path latched, which the first sample's
-        initialization would latch anew on a resume)."""
+        """Every state of the diagram (``xd_0``, ..., ``xc``), for a checkpoint."""
         ctx = self.context
         data = {f"xd_{i}": ctx.get_discrete_state(i).get_value().copy()
                 for i in range(ctx.num_discrete_state_groups())}
-        data.update({f"trajectory_xd_{i}": x for i, x in enumerate(self._trajectory_states())})
         if ctx.num_continuous_states():
             data["xc"] = ctx.get_continuous_state_vector().CopyToVector()
         return data
@@ -217,11 +214,6 @@ class ControllerStep:
             if "xc" not in data or data["xc"].size != ctx.num_continuous_states():
                 raise CheckpointError(f"{where}: continuous state missing or of another size")
             ctx.SetContinuousState(data["xc"])
-        kept = self._trajectory_states()
-        for i, x in enumerate(kept):
-            key = f"trajectory_xd_{i}"
-            if key not in data or data[key].size != x.size:
-                raise CheckpointError(f"{where}: the trajectory's latched start pose is missing (a checkpoint of an "
-                                      f"older drake_anc) or of another size; pass --fresh")
-            kept[i] = data[key]
-        self._kept_start = kept or None
+        # The start a relative path latched (among the groups above), which
+        # the first sample's initialization would latch anew.
+        self._kept_start = self.trajectory_states() or None

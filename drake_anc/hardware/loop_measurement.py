@@ -308,17 +308,23 @@ def run_franka_sides(programs, scenario_file, duration, folder: Path, robot_args
         started.append(p)
         return p
 
-    controller = start("controller", [*programs["controller"], *common, "--driver", "franka", "--idle-exit", "1",
-                                      "--telemetry", str(folder / "controller.npz"), *controller_args])
-    ready = _wait_for_line(folder / "controller.out", "controller: ready", controller, ready_timeout)
-    mocap = start("mocap", [*MOCAP_PROGRAM, *common]) if ready else None
-    robot = (start("robot", [*programs["robot"], *common, "--driver", "franka", "--duration", repr(duration),
-                             "--telemetry", str(folder / "robot.npz"), *robot_args]) if ready else None)
-    stopped = _wait_franka(robot, controller, duration)
-    if mocap is not None:
-        if mocap.poll() is None:
-            mocap.send_signal(signal.SIGINT)
-        stop_processes([mocap])
+    controller = mocap = robot = None
+    try:
+        controller = start("controller", [*programs["controller"], *common, "--driver", "franka", "--idle-exit",
+                                          "1", "--telemetry", str(folder / "controller.npz"), *controller_args])
+        ready = _wait_for_line(folder / "controller.out", "controller: ready", controller, ready_timeout)
+        mocap = start("mocap", [*MOCAP_PROGRAM, *common]) if ready else None
+        robot = (start("robot", [*programs["robot"], *common, "--driver", "franka", "--duration", repr(duration),
+                                 "--telemetry", str(folder / "robot.npz"), *robot_args]) if ready else None)
+        stopped = _wait_franka(robot, controller, duration)
+        if mocap is not None and mocap.poll() is None:
+            mocap.send_signal(signal.SIGINT)  # it stops cleanly, printing its report
+            try:
+                mocap.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                pass
+    finally:  # whatever failed, nothing this call started outlives it
+        stop_processes([p for p in (controller, mocap, robot) if p is not None])
     out = {"url": url, "controller_ready": ready}
     for name, p in (("robot", robot), ("controller", controller), ("mocap", mocap)):
         out[name] = {"exit_code": None if p is None else p.returncode, "last_line": last_line(folder / f"{name}.log"),
@@ -369,10 +375,11 @@ def franka_figures(robot_npz) -> dict:
             "diverged": report.get("diverged")}
 
 
-def franka_tracking(robot_npz, scenario, transient):
+def franka_tracking(robot_npz, resolved, transient):
     """``|p - p_diagram|`` as :func:`tracking`, the arm's run against the
-    in-diagram run of the scenario as the controller runs it on the Franka
-    (``franka_controller_scenario``: the sensor, drives and limits; not the
+    in-diagram run of ``resolved``, the scenario as the controller runs it
+    on the Franka (``franka_controller_scenario`` and its sampling rule at
+    the delay budget: the sensor, drives, limits and gains; not the
     protocol's tick, nor the jitter), the arm's log shifted to the
     controller's time (its origin: the tick of the first status answered)."""
     r = _load(robot_npz)
@@ -381,7 +388,6 @@ def franka_tracking(robot_npz, scenario, transient):
         return None, None
     first = np.flatnonzero(status[:, 0] == applied[0, 0])
     t0 = (int(first[0]) if len(first) else 0) * 1e-3  # status i is tick i, at drake-franka-driver's 1 kHz
-    resolved = resolve(scenario)
     ref = simulate(resolved)
     t_ref = ref.logs["t"]
     t = r["log_t"] - t0

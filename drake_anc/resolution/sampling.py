@@ -159,8 +159,10 @@ def weight_loop_limit(lag: "DriveLag", command_delay: int = 0, step_scale: float
 
 
 #: Under a delay budget of several ticks the weight step keeps the stiffest
-#: mode's ``h lambda`` below this share of its loop's limit (:func:`delay_step_scale`).
+#: mode's ``h lambda`` below this share of its loop's limit (:func:`delay_step_scale`),
+#: or, where no step can, below the second.
 DELAY_STEP_MARGIN = 0.8
+DELAY_STEP_MARGIN_LEAST = 0.95
 
 
 def delay_step_scale(report: "SamplingReport") -> float:
@@ -169,26 +171,38 @@ def delay_step_scale(report: "SamplingReport") -> float:
     weight loop stable with the report's delay, ``command_delay >= 2`` ticks
     (a budget beyond the protocol's one tick, docs/sampling.md, "A delay of
     several ticks"): the largest in (0, 1] whose :func:`weight_loop_limit`
-    is at least ``h lambda_max / DELAY_STEP_MARGIN`` (bisected to 1e-3).  A
-    smaller step is a slower integral, not another law: the slow modes'
-    limit on the step only rises.  1 without a drive or with at most one
-    tick of delay (the step as it was designed); 0 where no step reaches it
-    (``h lambda_max`` past the held loop's own limit at that delay, which the
-    sampling rule refuses)."""
+    is at least ``h lambda_max / DELAY_STEP_MARGIN`` (bisected to 1e-3), or,
+    where no step reaches that margin (the held loop's own limit at that
+    delay, which a step tending to 0 approaches, is below it), the largest
+    whose limit is at least ``h lambda_max / DELAY_STEP_MARGIN_LEAST``.  A
+    smaller step is a slower integral of the same law; the slow modes'
+    limit on it only rises.  1 without a drive or with at most one tick of
+    delay (the step as it was designed), and where no step is stable (the
+    held loop unstable, which the sampling rule refuses)."""
     if report.lag is None or report.command_delay < 2:
         return 1.0
-    need = report.h_lambda / DELAY_STEP_MARGIN
 
-    def enough(scale):
-        return weight_loop_limit(report.lag, report.command_delay, scale) >= need
+    def largest(margin):
+        need = report.h_lambda / margin
 
-    if enough(1.0):
-        return 1.0
-    lo, hi = 0.0, 1.0
-    while hi - lo > 1e-3:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if enough(mid) else (lo, mid)
-    return lo
+        def enough(scale):
+            return weight_loop_limit(report.lag, report.command_delay, scale) >= need
+
+        if enough(1.0):
+            return 1.0
+        if not enough(1e-3):
+            return None
+        lo, hi = 1e-3, 1.0
+        while hi - lo > 1e-3:
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if enough(mid) else (lo, mid)
+        return lo
+
+    for margin in (DELAY_STEP_MARGIN, DELAY_STEP_MARGIN_LEAST):
+        scale = largest(margin)
+        if scale is not None:
+            return scale
+    return 1.0
 
 
 def _delay_words(d: int) -> str:
@@ -200,7 +214,7 @@ def weight_loop_warning(report: "SamplingReport") -> Optional[str]:
     :func:`weight_loop_limit` (a drive in the loop; None otherwise)."""
     if report.lag is None:
         return None
-    limit = weight_loop_limit(report.lag, report.command_delay, delay_step_scale(report) or 1.0)
+    limit = weight_loop_limit(report.lag, report.command_delay, delay_step_scale(report))
     if report.h_lambda < limit:
         return None
     d = report.command_delay

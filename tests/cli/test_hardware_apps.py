@@ -752,9 +752,10 @@ def test_freeze_heap_leaves_the_objects_made_so_far_out_of_the_collectors_reach(
     import gc
 
     from drake_anc.cli.hardware import freeze_heap
-    before = gc.get_freeze_count()
+    before, full = gc.get_freeze_count(), gc.get_stats()[2]["collections"]
     try:
         freeze_heap()
         assert gc.get_freeze_count() > max(before, 1000)
+        assert gc.get_stats()[2]["collections"] == full + 1  # a full collection first: no garbage frozen
     finally:
         gc.unfreeze()

@@ -191,7 +191,7 @@ def test_a_checkpoint_is_on_the_robots_clock_and_resumed_from(scenario, tmp_path
     rig.sample(MOCAP_EPOCH * 1e6, arrival=100.008, pose=start)
     for k in range(8, 30):
         rig.status(k, EPOCH + k * 1000 + 333, arrival=100.0 + k * H)
-    np.testing.assert_allclose(rig.node.step.state_arrays()["trajectory_xd_0"], start)
+    np.testing.assert_allclose(rig.node.step.trajectory_states()[0], start)
     reference = rig.node.step.reference_position().copy()
     rig.node.finish()
     saved = np.load(path)
@@ -203,7 +203,7 @@ def test_a_checkpoint_is_on_the_robots_clock_and_resumed_from(scenario, tmp_path
     again.status(40, EPOCH + 40_000, arrival=100.041)
     assert again.node.refused is None and again.node.k_origin == 8 and len(again.commands) == 1
     assert again.node.step.context.get_time() == pytest.approx(32 * H)
-    np.testing.assert_allclose(again.node.step.state_arrays()["trajectory_xd_0"], start)
+    np.testing.assert_allclose(again.node.step.trajectory_states()[0], start)
     assert np.linalg.norm(again.node.step.reference_position() - reference) < 1e-3  # 3 ms further on the path
     late = Injected(scenario, checkpoint=str(path))
     late.sample(MOCAP_EPOCH * 1e6, arrival=100.008)
@@ -366,7 +366,8 @@ def test_the_sampling_rule_at_the_budget_warns_as_the_limits_say(panda_lab, capl
     """panda_lab (K1 alone, ``h lambda_max`` 0.240 at 1 kHz): by default at
     the protocol's tick (stable below 0.520, the network's step below 0.272:
     no warning of it); at a budget of 3 ticks stable below 0.273, the
-    network's step only below 0.109: warned of, naming the ticks."""
+    network's step only below 0.109 unscaled: scaled (by about 0.17) and said,
+    naming the ticks; at 2 ticks by 0.356."""
     with caplog.at_level(logging.WARNING, logger="drake_anc.hardware.controller"):
         one = with_command_delay(panda_lab).sampling
     assert one == with_command_delay(panda_lab, 1).sampling and one.command_delay == 1
@@ -377,7 +378,7 @@ def test_the_sampling_rule_at_the_budget_warns_as_the_limits_say(panda_lab, capl
         three = with_command_delay(panda_lab, 3).sampling
     assert three.command_delay == 3 and three.stable and three.stable_limit == pytest.approx(0.2731, abs=1e-4)
     (line,) = weight_warnings(caplog)
-    assert "h * lambda_max = 0.24 reaches 0.109" in line and "3 ticks of delay" in line
+    assert "step scaled by 0.17" in line and "a delay budget of 3 ticks" in line and "stable below h * lambda_max = 0.25" in line
     caplog.clear()
     with caplog.at_level(logging.WARNING, logger="drake_anc.hardware.controller"):
         two = with_command_delay(panda_lab, 2)
@@ -412,8 +413,8 @@ def test_the_sampling_rule_at_the_budget_refuses_and_names_the_factor_on_k1(pand
 def test_the_app_refuses_a_bad_delay_budget_and_runs_at_a_good_one(panda_lab, capsys, caplog):
     """``apps/controller.py --delay-budget``: exit 2 and one line for 0, -1,
     'x' and on the other driver; on panda_lab 4 ticks refused before
-    anything runs (the same line), 3 warned of (the network's step) and
-    started (here waiting for a driver that never comes: exit 5).  (The
+    anything runs (the same line), 3 started with the network's step scaled
+    and said (here waiting for a driver that never comes: exit 5).  (The
     ``panda_lab`` fixture has the Panda's file parsed already: Drake's parser
     notes once per process what it ignores, a warning line of its own.)"""
     url = f"udpm://239.255.76.67:{random.randint(20000, 30000)}?ttl=0"
@@ -433,7 +434,7 @@ def test_the_app_refuses_a_bad_delay_budget_and_runs_at_a_good_one(panda_lab, ca
     assert code == EXIT_NO_PEER, err
     assert "the sampling rule with 3 ticks between a status and the tick its answer acts at" in out
     (line,) = weight_warnings(caplog)
-    assert "reaches 0.109" in line
+    assert "step scaled by 0.17 for a delay budget of 3 ticks" in line
 
 
 # ================================================================ both sides in one process

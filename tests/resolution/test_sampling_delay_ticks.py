@@ -16,7 +16,8 @@ import pytest
 from drake_anc.resolution import resolve, sampling_rule
 from drake_anc.resolution.sampling import (STEP_MARGIN, DriveLag, drive_lag, held_loop_limits, minimum_rate,
                                            numeric_held_loop_limits, weight_loop_limit, weight_loop_warning,
-                                           DELAY_STEP_MARGIN, SamplingReport, delay_step_scale)
+                                           DELAY_STEP_MARGIN, DELAY_STEP_MARGIN_LEAST, SamplingReport,
+                                           delay_step_scale)
 from drake_anc.scenario import load_scenario
 
 #: libfranka's 30 Hz low-pass at 1 kHz (a = 0.159 per tick).
@@ -158,15 +159,18 @@ def test_the_rate_a_delay_of_several_ticks_needs():
 def test_the_report_and_the_warning_at_several_ticks():
     """panda_lab at 1 kHz (``h lambda_max`` 0.24, K1 alone): at 3 ticks
     stable below 0.273, its message says the ticks, and the network's step
-    (stable below 0.109 there) is warned of; at 1 tick (0.272) not."""
+    (stable below 0.109 there unscaled) is scaled instead of warned of; at 5
+    ticks (the held loop's limit 0.189, no step stable) it is warned of; at
+    1 tick (0.272) not."""
     r = resolve(load_scenario("panda_lab"), warn=False)
     report = sampling_rule(r.robot, r.controller, 1e-3, r.actuators, command_delay=3)
     assert report.h_lambda == pytest.approx(0.24, abs=0.005) and report.robust_slope == 0.0
     assert report.stable_limit == pytest.approx(0.2731, abs=1e-4) and report.stable and report.chatters
     assert "with 3 ticks of delay and the drive's low-pass" in report.message()
     assert "above 0.273 it is unstable" in report.message()
-    line = weight_loop_warning(report)
-    assert line is not None and "reaches 0.109" in line and "3 ticks of delay" in line
+    assert weight_loop_limit(FRANKA, 3) == pytest.approx(0.109, abs=1e-3) and weight_loop_warning(report) is None
+    line = weight_loop_warning(replace(report, command_delay=5))
+    assert line is not None and "reaches 0.0454" in line and "5 ticks of delay" in line
     assert weight_loop_warning(replace(report, command_delay=1)) is None
     assert "unstable on every mode" in weight_loop_warning(replace(report, command_delay=8))
     assert not replace(report, command_delay=4).stable  # 0.223
@@ -181,8 +185,10 @@ def test_a_delay_budget_scales_the_weight_step_until_the_stiffest_mode_is_stable
     """panda_lab's stiffest mode (h lambda 0.24) at a budget of 2 ticks: the
     weight step scaled by about 0.36 brings its loop's limit to 0.24 / 0.8
     (simulated: the mode decays at that step and grows at the unscaled one);
-    no scale at one tick or without a drive; 0 where the held loop itself
-    leaves no room (3 ticks: its limit 0.273 < 0.24 / 0.8)."""
+    no scale at one tick or without a drive; at 3 ticks, where the held
+    loop's own limit (0.273) leaves no step that margin, the largest step
+    stable up to 0.24 / 0.95 (about 0.17); none (1) where no step is stable
+    (4 ticks: the held loop's limit 0.223 < 0.24, refused by the rule)."""
     scale = delay_step_scale(report_at(0.24, 2))
     assert 0.3 < scale < 0.4
     assert weight_loop_limit(FRANKA, 2, scale) >= 0.24 / DELAY_STEP_MARGIN
@@ -191,5 +197,9 @@ def test_a_delay_budget_scales_the_weight_step_until_the_stiffest_mode_is_stable
     assert growth(weight_loop(0.24, 2, FRANKA.a, 40000), 1000) > 5.0
     assert delay_step_scale(report_at(0.24, 1)) == 1.0 and delay_step_scale(report_at(0.24, 3, lag=None)) == 1.0
     assert delay_step_scale(report_at(0.1, 2)) == 1.0  # soft enough already
-    assert delay_step_scale(report_at(0.24, 3)) == 0.0
+    three = delay_step_scale(report_at(0.24, 3))
+    assert 0.1 < three < 0.25 and weight_loop_limit(FRANKA, 3, three) >= 0.24 / DELAY_STEP_MARGIN_LEAST
+    assert weight_loop_limit(FRANKA, 3, three + 0.01) < 0.24 / DELAY_STEP_MARGIN_LEAST
+    assert growth(weight_loop(0.24, 3, FRANKA.a, 40000, three), 1000) < 0.5
+    assert delay_step_scale(report_at(0.24, 4)) == 1.0
     assert weight_loop_warning(report_at(0.24, 2)) is None  # the scaled step is stable: nothing to warn of

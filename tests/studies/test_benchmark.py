@@ -37,6 +37,7 @@ def test_the_older_checkout_is_timed_alternately_with_this_one(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     older = json.loads((out / "results.json").read_text())["older_checkout"]
     assert older["interleaved_repeats"] == 2 and len(older["rows"]) == 2
+    assert older["order"] == ["older", "this", "older", "this"]  # alternated, not one checkout after the other
     for row in older["rows"]:
         assert len(row["runs"]) == len(row["older_runs"]) == 2
         assert row["speedup"] == pytest.approx(np.median(row["older_runs"]) / np.median(row["runs"]))

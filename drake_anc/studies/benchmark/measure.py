@@ -676,14 +676,16 @@ def bench_older_checkout(cfg: BenchmarkConfig, current: dict, log=print) -> dict
              "sampled_2kHz": "duration: DURATION\ncontroller: {sample_rate_hz: 2000}\n"}
     roots = {"older": Path(cfg.compare_with).resolve(), "this": PACKAGE.parent.resolve()}
     walls = {name: {key: [] for key in cases} for name in roots}
+    order = []  # which checkout each subprocess timed, in the order they ran
     for _ in range(cfg.repeats):
         for name, root in roots.items():
             result, failed = _time_checkout(root, cases, cfg)
             if result is None:
                 return {"checkout": cfg.compare_with, "failed": f"{name} checkout: {failed}"}
+            order.append(name)
             for key, values in result.items():
                 walls[name][key] += values
-    out = {"checkout": cfg.compare_with, "interleaved_repeats": cfg.repeats, "rows": []}
+    out = {"checkout": cfg.compare_with, "interleaved_repeats": cfg.repeats, "order": order, "rows": []}
     for key in cases:
         older, now = _median(walls["older"][key]), _median(walls["this"][key])
         out["rows"].append({"case": key, "older_wall_s_per_sim_s": older, "older_realtime_factor": 1.0 / older,
