@@ -119,7 +119,6 @@ def _main(argv) -> int:
     controller_args = side_args(args.controller_arg, "controller", CONTROLLER_OWNED)
     check_rt_priority(args.rt_priority)
     s = load_scenario(args.scenario)
-    s.duration = args.duration
     # The fixed-rate controller at the requested rate, as the controller side
     # runs it (the rate-aware robust term where the plain one would be unstable);
     # under --driver franka the controller side adapts the scenario itself.
@@ -129,6 +128,7 @@ def _main(argv) -> int:
             s, _ = fixed_rate_scenario(s, 1.0 / args.rate)
         except ScenarioError as e:
             raise ScenarioError(f"--rate: {e}") from None
+    s.duration = args.duration
     try:
         robot = resolve(s).robot
     except ScenarioError as e:
