@@ -181,12 +181,21 @@ def delay_step_scale(report: "SamplingReport") -> float:
     held loop unstable, which the sampling rule refuses)."""
     if report.lag is None or report.command_delay < 2:
         return 1.0
+    # cached: the controller's start asks for it three times (its note, the
+    # weight-loop warning, the block's step); each is a few bisections
+    return _delay_step_scale(float(report.lag.a), float(report.lag.steps), int(report.command_delay),
+                             float(report.h_lambda))
+
+
+@functools.lru_cache(maxsize=64)
+def _delay_step_scale(a: float, steps: float, d: int, h_lambda: float) -> float:
+    lag = DriveLag(a=a, steps=steps)
 
     def largest(margin):
-        need = report.h_lambda / margin
+        need = h_lambda / margin
 
         def enough(scale):
-            return weight_loop_limit(report.lag, report.command_delay, scale) >= need
+            return weight_loop_limit(lag, d, scale) >= need
 
         if enough(1.0):
             return 1.0

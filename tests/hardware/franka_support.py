@@ -225,6 +225,8 @@ class StdoutLines:
         raise AssertionError(f"no {text!r} within {timeout:g} s")
 
     def text(self, timeout=30.0) -> str:
-        """Everything it wrote, once it has ended."""
+        """Everything it wrote, once it has ended (raises if its output has not ended by ``timeout``)."""
         self._thread.join(timeout)
+        if self._thread.is_alive():
+            raise AssertionError(f"the process's output did not end within {timeout:g} s")
         return "".join(self.lines)

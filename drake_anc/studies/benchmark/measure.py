@@ -636,12 +636,9 @@ import drake_anc
 print("CHECKOUT " + drake_anc.__file__)
 rows = {}
 for key, text in json.loads(sys.argv[1]).items():
-    walls = []
-    for _ in range(int(sys.argv[2])):
-        simulate(resolve(load_scenario(data=text.replace("DURATION", "0.01"))))  # warm (compilation)
-        r = simulate(resolve(load_scenario(data=text.replace("DURATION", sys.argv[3]))))
-        walls.append(r.wall_time / r.simulated_time)
-    rows[key] = walls
+    simulate(resolve(load_scenario(data=text.replace("DURATION", "0.01"))))  # warm (compilation)
+    r = simulate(resolve(load_scenario(data=text.replace("DURATION", sys.argv[2]))))
+    rows[key] = [r.wall_time / r.simulated_time]
 print("RESULT " + json.dumps(rows))
 """
 
@@ -652,7 +649,7 @@ def _time_checkout(root: Path, cases: dict, cfg: BenchmarkConfig) -> Tuple[Optio
     "")``, or ``(None, why it failed)``."""
     env = dict(os.environ, PYTHONPATH=str(root))
     # cwd: with -c, the current folder comes first on sys.path (it must be the checkout's)
-    r = subprocess.run([sys.executable, "-c", _OLDER, json.dumps(cases), "1", repr(cfg.sim_seconds)],
+    r = subprocess.run([sys.executable, "-c", _OLDER, json.dumps(cases), repr(cfg.sim_seconds)],
                        capture_output=True, text=True, env=env, timeout=3600, cwd=root)
     line = next((x for x in r.stdout.splitlines() if x.startswith("RESULT ")), None)
     if r.returncode != 0 or line is None:
