@@ -32,7 +32,7 @@ from ..station.drives import low_pass_gain
 from ..station.robot_station import GravityTorque
 from .errors import SetupError
 from .messages import fingerprint
-from .robot_side import CommandInbox, InlinePump, RealTimePacer, path_positions, show_path, warm_up_side
+from .robot_side import CommandInbox, InlinePump, PayloadPickup, RealTimePacer, path_positions, show_path, warm_up_side
 from .telemetry import RobotTelemetry
 
 log = logging.getLogger("drake_anc.hardware.robot")
@@ -691,6 +691,11 @@ class FrankaSide:
     telemetry: Optional[RobotTelemetry]
     simulator: Optional[Simulator] = None
     diverged: Optional[str] = None
+    pickup: Optional[PayloadPickup] = None  # robot.pickup on the way (set from the station)
+
+    def __post_init__(self):
+        if self.pickup is None:
+            self.pickup = PayloadPickup(self.station)
 
     period = PERIOD
 
@@ -726,7 +731,7 @@ class FrankaSide:
             if self.ended() is not None or self.diverged is not None:
                 break
             k = int(self.loop.state_vector(self.loop_context())[self.loop._x.tick])
-            simulator.AdvanceTo((k + 0.5) * PERIOD)
+            self.pickup.advance(simulator, (k + 0.5) * PERIOD)
             done += 1
         return done
 
@@ -756,7 +761,7 @@ class FrankaSide:
         t = self.context.get_time()
         while t < duration - 1e-12 and self.diverged is None and self.ended() is None:
             t = min(duration, t + report_period)
-            simulator.AdvanceTo(t)
+            self.pickup.advance(simulator, t)
             log.info("robot: %s", self.summary_line())
             if should_stop is not None and should_stop():
                 break

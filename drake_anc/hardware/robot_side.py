@@ -537,6 +537,11 @@ class RobotSide:
     publishers: tuple = ()
     simulator: Optional[Simulator] = None
     diverged: Optional[str] = None
+    pickup: Optional[PayloadPickup] = None  # robot.pickup on the way (set from the station)
+
+    def __post_init__(self):
+        if self.pickup is None:
+            self.pickup = PayloadPickup(self.station)
 
     @property
     def period(self) -> float:
@@ -648,7 +653,7 @@ class RobotSide:
         t = self.context.get_time()
         while t < duration - 1e-12 and self.diverged is None:
             t = min(duration, t + report_period)
-            simulator.AdvanceTo(t)
+            self.pickup.advance(simulator, t)
             log.info("robot: %s", self.summary_line())
             if should_stop is not None and should_stop():
                 break
@@ -727,6 +732,28 @@ class RobotSide:
 #: Ticks a scratch copy of a real-time side runs before the real one starts
 #: (:func:`warm_up_side`).
 WARM_UP_TICKS = 20
+
+
+class PayloadPickup:
+    """``robot.pickup`` on a robot side: :meth:`advance` is the side's
+    ``AdvanceTo``, stopping at the pickup's time on the way to set the
+    payload's mass there, as the in-diagram run does
+    (``run.simulate_closed_loop``), once."""
+
+    def __init__(self, station):
+        self.station = station
+        self.pending = getattr(station, "pickup", None)  # (time, mass), or None (none, or done)
+
+    def advance(self, simulator, t: float) -> None:
+        pending = self.pending
+        if pending is not None and pending[0] <= t:
+            simulator.AdvanceTo(pending[0])
+            if simulator.get_context().get_time() < pending[0] - 1e-12:
+                return  # stopped early (diverged, the loop ended): no later step
+            self.station.set_payload_mass(simulator.get_mutable_context(), pending[1])
+            log.info("robot: t = %.3f s: payload of %.3g kg picked up", pending[0], pending[1])
+            self.pending = None
+        simulator.AdvanceTo(t)
 
 
 def warm_up_side(build, scenario, config, period: float) -> None:
