@@ -8,6 +8,12 @@
 # with the answers of a loaded machine one or two ticks late, a velocity reflex
 # at 0.3 s; without it the joints stay under 0.04 rad/s.  A real arm never
 # sees that step.
+#
+# Along this path the shoulder passes theta_2 = 0, where joints 1 and 3 line
+# up and their light mode stiffens (h lambda_max 0.240 at the start, 0.596 at
+# 15.7 s); on the Franka the controller caps K1's modes at every sample
+# (docs/sampling.md, "Along the path").  Run it with --delay-budget 2 on a
+# shared PC (docs/hardware.md, "Three terminals").
 name: panda_lab_franka
 duration: 30.0
 robot:

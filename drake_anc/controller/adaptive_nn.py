@@ -45,7 +45,8 @@ def add_adaptive_nn_controller(builder, station, trajectory, resolved: ResolvedS
         report = resolved.sampling
         epsilon = report.effective_epsilon
         schedule = ScheduledRobustSlope(robot, K1, bound, cfg.robust_epsilon, period,
-                                        max(report.smooth_limit, report.h_lambda))
+                                        max(report.smooth_limit, report.h_lambda),
+                                        stiffness_target=report.stiffness_cap)
     network = network_from_config(cfg.network, n)
     w = cfg.network
     centre, half = robot.joint_centre()

@@ -63,7 +63,8 @@ def controller_offsets(n, m, l):
 
 
 @jit
-def controller_terms(x, pose, reference, phi_state, W_state, epsilon, kinematics, loop_gains, network, gains):
+def controller_terms(x, pose, reference, phi_state, W_state, epsilon, stiffness, kinematics, loop_gains, network,
+                     gains):
     """Everything the block outputs, in one vector (:class:`ControllerLayout`).
 
     Args:
@@ -73,6 +74,11 @@ def controller_terms(x, pose, reference, phi_state, W_state, epsilon, kinematics
             ``Lw <= Wm``, 28).
         epsilon: ``eps1`` of (23) (an argument of its own: the fixed-rate
             controller holds it as a discrete state).
+        stiffness: ``[K1_eff - K1 (n x n row-major); rho]`` of the
+            fixed-rate controller's stiffness cap
+            (``slope_schedule.capped_stiffness``, a discrete state), or
+            empty: ``K1`` as it is.  The feedback gain (law 26's step's
+            normalisation) is then ``rho K1 + d gamma1/d e2 (0)``.
         kinematics: the chain's :class:`~drake_anc.core.chain.ChainConstants`.
         loop_gains: the :class:`~.kinematic_loop.LoopGains` of step 1.
         network: the :class:`~.rbf.RbfConstants` of ``S`` (6).
@@ -105,6 +111,10 @@ def controller_terms(x, pose, reference, phi_state, W_state, epsilon, kinematics
     out[tau_at:network_at] = torque - g.K1 * e2 - robust_term(e2, g.robust_bound, epsilon)
     out[network_at:feedback_at] = torque
     out[feedback_at:] = g.K1 + 2.0 * KU * g.robust_bound * g.robust_bound / epsilon
+    if stiffness.size:  # K1_eff = K1 + dK: tau -= dK e2; the step normalised to rho K1
+        dK = stiffness[:n * n].reshape(n, n)
+        out[tau_at:network_at] -= dK @ e2
+        out[feedback_at:] -= (1.0 - stiffness[n * n]) * g.K1
     return out
 
 
@@ -196,14 +206,19 @@ class TorqueControllerTerms(LeafSystem):
         #: The sampling rule held along the run, or None.
         self.slope_schedule = slope_schedule
         self._zero_weights = np.zeros(l * n)
+        self._no_stiffness = np.zeros(0)
+        capped = slope_schedule is not None and slope_schedule.stiffness_target is not None
         self._state = self.DeclareVectorInputPort("joint_state", 2 * n)
         self._pose = self.DeclareVectorInputPort("measured_pose", POSE_SIZE)
         self._reference = self.DeclareVectorInputPort("reference", REFERENCE_SIZE)
         self._phi_hat = self.DeclareVectorInputPort("phi_hat", m)
         self._W = self.DeclareVectorInputPort("W_hat", l * n) if self.network_on else None
         tickets = {self.all_input_ports_ticket()}
+        self._stiffness = None
         if slope_schedule is not None:
             self._epsilon = self.DeclareDiscreteState(BasicVector([slope_schedule.initial_epsilon()]))
+            if capped:  # [K1_eff - K1; rho], refreshed with eps1 (zeros and 1 where no mode is above the cap)
+                self._stiffness = self.DeclareDiscreteState(BasicVector(slope_schedule.initial_stiffness()))
             self.DeclarePeriodicDiscreteUpdateEvent(slope_schedule.period, 0.0, self._refresh_epsilon)
             tickets.add(self.xd_ticket())
         self.DeclareVectorOutputPort("terms", self.layout.size, self._calc_terms, prerequisites_of_calc=tickets)
@@ -221,24 +236,31 @@ class TorqueControllerTerms(LeafSystem):
         """
         W = self._zero_weights if W_hat is None else np.ascontiguousarray(W_hat, dtype=float).ravel()
         x = np.ascontiguousarray(x, dtype=float)
-        epsilon = self.robust_epsilon if self.slope_schedule is None else self.slope_schedule.epsilon(x[:self.n])
+        epsilon, stiffness = self.robust_epsilon, self._no_stiffness
+        if self.slope_schedule is not None:
+            epsilon, stiffness = self.slope_schedule.caps(x[:self.n])
         return controller_terms(x, *(np.ascontiguousarray(a, dtype=float) for a in (pose, reference, phi_hat)),
-                                W, epsilon, *self._kernel_arguments)
+                                W, epsilon, stiffness, *self._kernel_arguments)
 
     def _calc_terms(self, context, output):
         W = self._W.Eval(context) if self.network_on else self._zero_weights
         epsilon = (self.robust_epsilon if self.slope_schedule is None
                    else context.get_discrete_state(self._epsilon).GetAtIndex(0))
+        stiffness = (self._no_stiffness if self._stiffness is None
+                     else context.get_discrete_state(self._stiffness).get_value())
         output.SetFromVector(controller_terms(self._state.Eval(context), self._pose.Eval(context),
                                               self._reference.Eval(context), self._phi_hat.Eval(context), W,
-                                              epsilon, *self._kernel_arguments))
+                                              epsilon, stiffness, *self._kernel_arguments))
 
     def _refresh_epsilon(self, context, discrete_state):
         schedule = self.slope_schedule
         k = int(round(context.get_time() / schedule.period))
         if k % schedule.refresh_every == 0:  # otherwise the state keeps its value
             theta = self._state.Eval(context)[:self.n]
-            discrete_state.get_mutable_vector(self._epsilon).SetAtIndex(0, schedule.epsilon(theta))
+            epsilon, stiffness = schedule.caps(theta)
+            discrete_state.get_mutable_vector(self._epsilon).SetAtIndex(0, epsilon)
+            if self._stiffness is not None:
+                discrete_state.get_mutable_vector(self._stiffness).SetFromVector(stiffness)
 
 
 def per_entry(value, size) -> np.ndarray:

@@ -26,7 +26,8 @@ from drake import lcmt_panda_status
 from .. import scenario as sc
 from ..controller.command_limits import LIMIT_MARGIN
 from ..resolution import resolve, sampling_rule
-from ..resolution.sampling import delay_step_scale, weight_loop_limit, weight_loop_warning
+from ..resolution.joint_path import path_stiffness
+from ..resolution.sampling import DELAY_STEP_MARGIN, delay_step_scale, weight_loop_limit, weight_loop_warning
 from .controller_side import ControllerNodeBase, ControllerSideConfig, controller_period, fixed_rate_scenario
 from .errors import SetupError
 from .franka_driver import KD, NDOF, PERIOD, FrankaDriverConfig, franka_scenario
@@ -465,10 +466,17 @@ def with_command_delay(resolved, delay_budget: int = 1):
     if not isinstance(c, sc.AdaptiveNn) or resolved.station_period == 0:
         return resolved
     report = sampling_rule(resolved.robot, c, resolved.station_period, resolved.actuators, command_delay=delay_budget)
+    along = path_h_lambda(resolved, c, report.effective_epsilon)
+    if along is not None:
+        report = replace(report, path_h_lambda=along.h_lambda, path_time=along.time)
+    report = replace(report, stiffness_cap=stiffness_cap(report, c.network.enabled))
     if not report.stable and not c.allow_unstable_sampling:
         k1_alone = replace(c, robust_bound=[0.0] * resolved.robot.n)
         k1 = sampling_rule(resolved.robot, k1_alone, resolved.station_period, resolved.actuators,
                            command_delay=delay_budget).h_lambda
+        along_k1 = path_h_lambda(resolved, k1_alone, math.inf)
+        if along_k1 is not None:
+            k1 = max(k1, along_k1.h_lambda)
         advice = []
         if report.robust_slope > 0.0 and not c.rate_aware_robust_term:
             advice.append("set controller.rate_aware_robust_term: true")
@@ -477,7 +485,7 @@ def with_command_delay(resolved, delay_budget: int = 1):
             advice.append(f"scale controller.K1 by {factor:.3f} or less (that brings K1's stiffest mode, at h * "
                           f"lambda_max = {k1:.3g} alone, below {report.stable_limit:.3g})")
         raise SetupError(f"--driver franka: controller.sample_rate_hz: unstable with {_ticks(delay_budget)} "
-                         f"(h * lambda_max = {report.h_lambda:.3g} >= {report.stable_limit:.3g}, the limit at "
+                         f"(h * lambda_max = {report.worst_h_lambda:.3g} >= {report.stable_limit:.3g}, the limit at "
                          f"{delay_budget} tick{'s' if delay_budget > 1 else ''}): {report.message()}; "
                          + " and ".join(advice))
     if report.chatters:
@@ -488,8 +496,34 @@ def with_command_delay(resolved, delay_budget: int = 1):
         log.warning("controller: controller.network: law (26)'s fixed-rate step scaled by %.3g for %s (its "
                     "stiffest mode's loop then stable below h * lambda_max = %.3g, against %.3g here; "
                     "docs/sampling.md, a delay of several ticks)", scale, _ticks(delay_budget),
-                    weight_loop_limit(report.lag, report.command_delay, scale), report.h_lambda)
+                    weight_loop_limit(report.lag, report.command_delay, scale), report.worst_h_lambda)
     return replace(resolved, sampling=report)
+
+
+def stiffness_cap(report, network: bool) -> Optional[float]:
+    """The ``h lambda`` at which the controller on the Franka caps ``K1``'s
+    modes at every sample (``slope_schedule.capped_stiffness``):
+    ``DELAY_STEP_MARGIN`` of law (26)'s unscaled step's loop limit at the
+    report's delay (of the held loop's own without the network), so that a
+    configuration stiffer than the start (docs/sampling.md, "Along the
+    path") keeps both loops stable; None without a drive, and where the
+    step has no stable mode at all at that delay (its slow modes unstable
+    on their own: ``weight_loop_warning`` says so)."""
+    if report.lag is None:
+        return None
+    limit = weight_loop_limit(report.lag, report.command_delay) if network else report.stable_limit
+    return DELAY_STEP_MARGIN * limit if limit > 0.0 else None
+
+
+def path_h_lambda(resolved, controller, epsilon: float):
+    """The sampling rule's number along the scenario's path over its
+    duration (:func:`~drake_anc.resolution.joint_path.path_stiffness`, the
+    design model, ``controller``'s gains at the robust term's ``epsilon``),
+    or None for an arm without a path known in advance (none here)."""
+    if resolved.path is None:
+        return None
+    return path_stiffness(resolved.robot, resolved.path, resolved.scenario.duration, controller.K1,
+                          controller.robust_bound, epsilon, resolved.station_period, controller.null_space_gain)
 
 
 # ---------------------------------------------------------------- the node

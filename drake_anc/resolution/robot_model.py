@@ -144,10 +144,17 @@ class RobotModel:
         return RigidTransform(X_WE)
 
     def mass_matrix(self, theta):
+        return self.mass_matrices([theta])[0]
+
+    def mass_matrices(self, thetas):
+        """The design model's ``M(theta)`` at each of ``thetas`` (one plant)."""
         plant = self.make_plant()
         context = plant.CreateDefaultContext()
-        plant.SetPositions(context, np.asarray(theta, dtype=float))
-        return plant.CalcMassMatrix(context)
+        out = []
+        for theta in thetas:
+            plant.SetPositions(context, np.asarray(theta, dtype=float))
+            out.append(plant.CalcMassMatrix(context))
+        return out
 
 
 def tool_pose(plant, context, frame, tool_offset):

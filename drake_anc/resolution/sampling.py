@@ -178,13 +178,15 @@ def delay_step_scale(report: "SamplingReport") -> float:
     smaller step is a slower integral of the same law; the slow modes'
     limit on it only rises.  1 without a drive or with at most one tick of
     delay (the step as it was designed), and where no step is stable (the
-    held loop unstable, which the sampling rule refuses)."""
-    if report.lag is None or report.command_delay < 2:
+    held loop unstable, which the sampling rule refuses).  With the path
+    checked (``path_h_lambda``, docs/sampling.md, "Along the path"), at any
+    delay and for the larger ``h lambda_max`` of the start and the path."""
+    if report.lag is None or report.command_delay < 2 and report.path_h_lambda is None:
         return 1.0
     # cached: the controller's start asks for it three times (its note, the
     # weight-loop warning, the block's step); each is a few bisections
     return _delay_step_scale(float(report.lag.a), float(report.lag.steps), int(report.command_delay),
-                             float(report.h_lambda))
+                             float(report.worst_h_lambda))
 
 
 @functools.lru_cache(maxsize=64)
@@ -214,6 +216,13 @@ def _delay_step_scale(a: float, steps: float, d: int, h_lambda: float) -> float:
     return 1.0
 
 
+def _where_words(report) -> str:
+    """`` on the path at t = ... s`` where the path's value is the larger, else ``""``."""
+    if report.path_h_lambda is None or report.path_h_lambda <= report.h_lambda:
+        return ""
+    return f" on the path at t = {report.path_time:.2f} s"
+
+
 def _delay_words(d: int) -> str:
     return "the protocol's tick of delay" if d == 1 else f"{d} ticks of delay"
 
@@ -224,15 +233,15 @@ def weight_loop_warning(report: "SamplingReport") -> Optional[str]:
     if report.lag is None:
         return None
     limit = weight_loop_limit(report.lag, report.command_delay, delay_step_scale(report))
-    if report.h_lambda < limit:
+    if report.worst_h_lambda < limit:
         return None
     d = report.command_delay
     behind = "the drive's lag" + ("" if not d else " and the protocol's tick" if d == 1 else f" and {d} ticks of delay")
     if limit == 0.0:  # the delay alone takes the slow modes past the step's margin
         return (f"controller.network: law (26)'s fixed-rate step behind {behind} is unstable on every mode, whatever "
-                f"h * lambda_max (here {report.h_lambda:.3g}; docs/sampling.md, a delay of several ticks): set "
+                f"h * lambda_max (here {report.worst_h_lambda:.3g}; docs/sampling.md, a delay of several ticks): set "
                 f"controller.network.enabled: false")
-    return (f"controller.network: h * lambda_max = {report.h_lambda:.3g} reaches {limit:.3g}, where law (26)'s "
+    return (f"controller.network: h * lambda_max = {report.worst_h_lambda:.3g}{_where_words(report)} reaches {limit:.3g}, where law (26)'s "
             f"fixed-rate step behind {behind} leaves its stiffest mode unstable (docs/sampling.md, the weight step "
             f"behind the drive): lower K1 or the robust slope, or set controller.network.enabled: false")
 
@@ -388,6 +397,21 @@ class SamplingReport:
     effective_epsilon: float  # eps1 the rate-aware term uses (= eps1 if no cap)
     lag: Optional[DriveLag] = None  # the drive in the loop (drive_lag), None without one
     command_delay: int = 0  # samples between a sample and its command's effect (1: drake-franka-driver's tick)
+    path_h_lambda: Optional[float] = None  # its largest value along the path (resolution.joint_path), if checked
+    path_time: Optional[float] = None  # when along the path (s)
+    stiffness_cap: Optional[float] = None  # K1's modes capped at this h lambda at every sample (slope_schedule)
+
+    @property
+    def worst_h_lambda(self) -> float:
+        """``h_lambda``, or its value along the path where that is larger;
+        with ``K1``'s modes capped, at most the cap (with a robust slope,
+        the larger of the cap and the start's value, to which the slope
+        schedule holds ``K1_eff`` and the slope)."""
+        worst = self.h_lambda if self.path_h_lambda is None else max(self.h_lambda, self.path_h_lambda)
+        if self.stiffness_cap is not None:
+            worst = min(worst, self.stiffness_cap if self.robust_slope == 0.0 else
+                        max(self.stiffness_cap, self.h_lambda))
+        return worst
 
     @property
     def smooth_limit(self) -> float:
@@ -399,7 +423,7 @@ class SamplingReport:
 
     @property
     def stable(self) -> bool:
-        return self.h_lambda < self.stable_limit
+        return self.worst_h_lambda < self.stable_limit
 
     @property
     def chatters(self) -> bool:
@@ -407,8 +431,12 @@ class SamplingReport:
 
     def message(self) -> str:
         number = (f"sampled at {1 / self.period:g} Hz: h * lambda_max(M^-1 (K1 + 2 ku dM1^2/eps1)) = "
-                  f"{self.period:g} s * {self.max_eigenvalue:.4g} 1/s = {self.h_lambda:.3g} "
-                  f"(robust slope {self.robust_slope:.4g} N m s/rad, eps1 {self.effective_epsilon:.3g}); ")
+                  f"{self.period:g} s * {self.max_eigenvalue:.4g} 1/s = {self.h_lambda:.3g}"
+                  + ("" if self.path_h_lambda is None else
+                     f" at the start, {self.path_h_lambda:.3g} at most along the path (t = {self.path_time:.2f} s)")
+                  + f" (robust slope {self.robust_slope:.4g} N m s/rad, eps1 {self.effective_epsilon:.3g}); "
+                  + ("" if self.stiffness_cap is None else
+                     f"K1's modes capped at h * lambda = {self.stiffness_cap:.3g} at every sample; "))
         smooth, stable = self.smooth_limit, self.stable_limit
         if self.lag is None and not self.command_delay:
             return number + ("below 1 the held loop is smooth, "

@@ -123,7 +123,7 @@ def test_torque_is_eq_18_with_robust_term_23_and_basis_eq_6(puma, loop_case, rng
     terms = system.GetOutputPort("terms").Eval(context)
     np.testing.assert_array_equal(terms, system.compute(x, pose, reference, c["phi_hat"], W))
     # The kernel on the block's named constants (the block passes plain tuples of their fields).
-    np.testing.assert_array_equal(terms, controller_terms(x, pose, reference, c["phi_hat"], W.ravel(), 0.5,
+    np.testing.assert_array_equal(terms, controller_terms(x, pose, reference, c["phi_hat"], W.ravel(), 0.5, np.zeros(0),
                                                           *system.terms.kernel_constants))
 
 

@@ -35,6 +35,7 @@ from drake_anc.hardware.mocap import ClockAlignment
 from drake_anc.hardware.messages import encode_pose
 from drake_anc.hardware.start_checks import transform_to_pose
 from drake_anc.resolution import resolve
+from drake_anc.resolution.sampling import delay_step_scale, weight_loop_limit
 from drake_anc.scenario import load_scenario
 
 H = fd.PERIOD
@@ -362,59 +363,68 @@ def weight_warnings(caplog):
     return [r.getMessage() for r in caplog.records if "law (26)'s fixed-rate step" in r.getMessage()]
 
 
-def test_the_sampling_rule_at_the_budget_warns_as_the_limits_say(panda_lab, caplog):
-    """panda_lab (K1 alone, ``h lambda_max`` 0.240 at 1 kHz): by default at
-    the protocol's tick (stable below 0.520, the network's step below 0.272:
-    no warning of it); at a budget of 3 ticks stable below 0.273, the
-    network's step only below 0.109 unscaled: scaled (by about 0.17) and said,
-    naming the ticks; at 2 ticks by 0.356."""
+def test_the_sampling_rule_at_the_budget_caps_k1_along_the_path(panda_lab, caplog):
+    """panda_lab (K1 alone, ``h lambda_max`` 0.240 at the start, 0.596 at
+    15.71 s along its path: the shoulder through ``theta_2 = 0``): at the
+    protocol's tick the held loop is stable below 0.520 and law (26)'s step
+    below 0.272, and K1's modes are capped at 0.8 of the latter (0.218) at
+    every sample, so the step runs unscaled and unwarned; at 3 ticks the cap
+    follows the step's limit there (0.8 x 0.109), still unscaled; the
+    controller's weight step is the same at every budget."""
     with caplog.at_level(logging.WARNING, logger="drake_anc.hardware.controller"):
         one = with_command_delay(panda_lab).sampling
     assert one == with_command_delay(panda_lab, 1).sampling and one.command_delay == 1
     assert one.h_lambda == pytest.approx(0.240, abs=1e-3) and one.stable_limit == pytest.approx(0.5198, abs=1e-4)
+    assert one.path_h_lambda == pytest.approx(0.596, abs=2e-3) and one.path_time == pytest.approx(15.71, abs=0.05)
+    limit = weight_loop_limit(one.lag, 1)
+    assert limit == pytest.approx(0.2724, abs=1e-3) and one.stiffness_cap == pytest.approx(0.8 * limit, rel=1e-12)
+    assert one.worst_h_lambda == one.stiffness_cap and one.stable and delay_step_scale(one) == 1.0
     assert weight_warnings(caplog) == []
+    assert "0.596 at most along the path (t = 15.71 s)" in one.message()
+    assert "K1's modes capped at h * lambda = 0.218 at every sample" in one.message()
     caplog.clear()
     with caplog.at_level(logging.WARNING, logger="drake_anc.hardware.controller"):
-        three = with_command_delay(panda_lab, 3).sampling
-    assert three.command_delay == 3 and three.stable and three.stable_limit == pytest.approx(0.2731, abs=1e-4)
-    (line,) = weight_warnings(caplog)
-    assert "step scaled by 0.17" in line and "a delay budget of 3 ticks" in line and "stable below h * lambda_max = 0.25" in line
-    caplog.clear()
-    with caplog.at_level(logging.WARNING, logger="drake_anc.hardware.controller"):
-        two = with_command_delay(panda_lab, 2)
-    (line,) = weight_warnings(caplog)  # at 2 ticks the step is scaled instead, and said so
-    assert "step scaled by 0.356 for a delay budget of 2 ticks" in line and "stable below h * lambda_max = 0.3" in line
-    weights = build_controller_diagram(two).GetSubsystemByName("weight_adaptation")
+        three = with_command_delay(panda_lab, 3)
+    report = three.sampling
+    assert report.command_delay == 3 and report.stable and report.stable_limit == pytest.approx(0.2731, abs=1e-4)
+    assert report.stiffness_cap == pytest.approx(0.8 * weight_loop_limit(report.lag, 3), rel=1e-12)
+    assert report.stiffness_cap == pytest.approx(0.0875, abs=1e-3) and delay_step_scale(report) == 1.0
+    assert weight_warnings(caplog) == []
+    weights = build_controller_diagram(three).GetSubsystemByName("weight_adaptation")
     unscaled = build_controller_diagram(with_command_delay(panda_lab)).GetSubsystemByName("weight_adaptation")
-    assert weights.lag_factor == pytest.approx(0.356 * unscaled.lag_factor, rel=2e-3)
+    assert weights.lag_factor == unscaled.lag_factor
+    terms = build_controller_diagram(three).GetSubsystemByName("torque_controller").GetSubsystemByName("terms")
+    assert terms.slope_schedule.stiffness_target == report.stiffness_cap
 
 
-def test_the_sampling_rule_at_the_budget_refuses_and_names_the_factor_on_k1(panda_lab):
-    """At 4 ticks (stable below 0.223) panda_lab is refused, the line saying
-    its ``h lambda_max``, the limit and the factor on K1: K1 scaled by it
-    runs at 4 ticks, scaled by a little more (0.3 %) does not."""
+def test_the_sampling_rule_at_the_budget_refuses_where_no_step_is_stable_and_names_the_factor_on_k1(panda_lab):
+    """At 8 ticks law (26)'s step has no stable mode (its slow modes unstable
+    on their own): no cap, and the held loop along the path (0.596 against
+    0.132) is refused, the line saying both numbers and the factor on K1;
+    K1 scaled by it passes the held loop's check, by a little more (1 %) not."""
     with pytest.raises(SetupError) as refused:
-        with_command_delay(panda_lab, 4)
+        with_command_delay(panda_lab, 8)
     line = str(refused.value)
-    assert "unstable with a delay budget of 4 ticks (h * lambda_max = 0.24 >= 0.223, the limit at 4 ticks)" in line
+    assert "unstable with a delay budget of 8 ticks (h * lambda_max = 0.596 >= 0.132, the limit at 8 ticks)" in line
+    assert "0.596 at most along the path" in line
     factor = float(re.search(r"scale controller.K1 by ([0-9.]+) or less", line).group(1))
-    assert factor == pytest.approx(0.223 / 0.240, abs=0.002)
+    assert factor == pytest.approx(0.132 / 0.596, abs=0.003)
 
     def scaled(f):
         changed = copy.deepcopy(panda_lab.scenario)
         changed.controller.K1 = [f * k for k in changed.controller.K1]
         return resolve(changed, warn=False)
 
-    assert with_command_delay(scaled(factor), 4).sampling.stable
-    with pytest.raises(SetupError, match="unstable with a delay budget of 4 ticks"):
-        with_command_delay(scaled(factor + 0.003), 4)
+    assert with_command_delay(scaled(factor), 8).sampling.stable
+    with pytest.raises(SetupError, match="unstable with a delay budget of 8 ticks"):
+        with_command_delay(scaled(factor * 1.01), 8)
 
 
 def test_the_app_refuses_a_bad_delay_budget_and_runs_at_a_good_one(panda_lab, capsys, caplog):
     """``apps/controller.py --delay-budget``: exit 2 and one line for 0, -1,
-    'x' and on the other driver; on panda_lab 4 ticks refused before
-    anything runs (the same line), 3 started with the network's step scaled
-    and said (here waiting for a driver that never comes: exit 5).  (The
+    'x' and on the other driver; on panda_lab 8 ticks refused before
+    anything runs (the same line), 3 started with K1's modes capped and
+    said (here waiting for a driver that never comes: exit 5).  (The
     ``panda_lab`` fixture has the Panda's file parsed already: Drake's parser
     notes once per process what it ignores, a warning line of its own.)"""
     url = f"udpm://239.255.76.67:{random.randint(20000, 30000)}?ttl=0"
@@ -422,8 +432,8 @@ def test_the_app_refuses_a_bad_delay_budget_and_runs_at_a_good_one(panda_lab, ca
              (["--driver", "franka", "--delay-budget", "0"], ["--delay-budget", "must be >= 1"]),
              (["--driver", "franka", "--delay-budget", "-1"], ["--delay-budget", "must be >= 1"]),
              (["--driver", "franka", "--delay-budget", "x"], ["--delay-budget", "a whole number of ticks"]),
-             (["--driver", "franka", "--delay-budget", "4", "--scenario", "panda_lab", "--lcm-url", url],
-              ["unstable with a delay budget of 4 ticks", "0.24 >= 0.223", "scale controller.K1 by 0.928"])]
+             (["--driver", "franka", "--delay-budget", "8", "--scenario", "panda_lab", "--lcm-url", url],
+              ["unstable with a delay budget of 8 ticks", "0.596 >= 0.132", "scale controller.K1 by 0.22"])]
     for argv, words in cases:
         code, out, err = run_here(capsys, "controller", *argv)
         assert code == EXIT_BAD_INPUT, (argv, err)
@@ -433,8 +443,8 @@ def test_the_app_refuses_a_bad_delay_budget_and_runs_at_a_good_one(panda_lab, ca
                                   "panda_lab", "--lcm-url", url, "--start-timeout", "0.1")
     assert code == EXIT_NO_PEER, err
     assert "the sampling rule with 3 ticks between a status and the tick its answer acts at" in out
-    (line,) = weight_warnings(caplog)
-    assert "step scaled by 0.17 for a delay budget of 3 ticks" in line
+    assert weight_warnings(caplog) == []  # the cap, not a smaller step
+    assert any("K1's modes capped at h * lambda = 0.0875 at every sample" in r.getMessage() for r in caplog.records)
 
 
 # ================================================================ both sides in one process
