@@ -8,6 +8,7 @@ floor is :mod:`.floor`'s."""
 
 from __future__ import annotations
 
+import copy
 import io
 import json
 import os
@@ -18,6 +19,7 @@ import subprocess
 import sys
 import time
 import warnings
+from dataclasses import replace
 from importlib import metadata
 from pathlib import Path
 
@@ -388,7 +390,7 @@ def franka_tracking(robot_npz, resolved, transient):
         return None, None
     first = np.flatnonzero(status[:, 0] == applied[0, 0])
     t0 = (int(first[0]) if len(first) else 0) * 1e-3  # status i is tick i, at drake-franka-driver's 1 kHz
-    ref = simulate(resolved)
+    ref = simulate(_pickup_on_the_arms_clock(resolved, t0))
     t_ref = ref.logs["t"]
     t = r["log_t"] - t0
     keep = (t >= 0.0) & (t <= t_ref[-1])
@@ -401,6 +403,18 @@ def franka_tracking(robot_npz, resolved, transient):
         return np.column_stack([np.interp(t, t_ref, x[:, i]) for i in range(3)])
     p_ref, pd = at(scored_position(ref.logs)), at(ref.logs["pd"])
     return compare_tracking(t, p, p_ref, pd, transient, ref.diverged, origin_s=t0)
+
+
+def _pickup_on_the_arms_clock(resolved, t0: float):
+    """``resolved`` with ``robot.pickup`` at the arm's pick-up time on the
+    controller's clock (``pickup.time - t0``): the arm picks it up at its own
+    ``pickup.time``, ``t0`` after the controller's origin."""
+    pickup = resolved.scenario.robot.pickup
+    if pickup is None or t0 <= 0.0:
+        return resolved
+    scenario = copy.deepcopy(resolved.scenario)
+    scenario.robot.pickup.time = max(0.0, pickup.time - t0)
+    return replace(resolved, scenario=scenario)
 
 
 # ---------------------------------------------------------------- the machine
