@@ -74,10 +74,12 @@ class ScheduledRobustSlope:
         """``(eps1, stiffness)`` at ``theta``: the capped slope's ``eps1`` and
         ``[K1_eff - K1 (n x n row-major); rho]`` (empty without a stiffness
         target), from one ``M(theta)``."""
+        dK = np.zeros(0)
+        if not self._on and self.stiffness_target is None:
+            return self._epsilon, dK  # nothing to schedule
         self._plant.SetPositions(self._context, theta)
         M = self._plant.CalcMassMatrix(self._context)
         K = self._K1
-        dK = np.zeros(0)
         if self.stiffness_target is not None:
             K, dK, rho = capped_stiffness(M, self._K1, self.stiffness_target / self.period)
             dK = np.append(dK, rho)

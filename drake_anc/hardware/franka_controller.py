@@ -470,6 +470,8 @@ def with_command_delay(resolved, delay_budget: int = 1):
     if along is not None:
         report = replace(report, path_h_lambda=along.h_lambda, path_time=along.time)
     report = replace(report, stiffness_cap=stiffness_cap(report, c.network.enabled))
+    if report.stiffness_cap is not None:
+        check_capped_modes(resolved, report, along, delay_budget)
     if not report.stable and not c.allow_unstable_sampling:
         k1_alone = replace(c, robust_bound=[0.0] * resolved.robot.n)
         k1 = sampling_rule(resolved.robot, k1_alone, resolved.station_period, resolved.actuators,
@@ -515,13 +517,46 @@ def stiffness_cap(report, network: bool) -> Optional[float]:
     return DELAY_STEP_MARGIN * limit if limit > 0.0 else None
 
 
+#: The cap may soften at most this share of K1's modes at the start pose
+#: (the light ones); beyond it, it reaches the heavy modes the fitted K1 holds.
+MAX_CAPPED_SHARE = 0.5
+
+
+def check_capped_modes(resolved, report, along, delay_budget: int) -> None:
+    """Says how many of ``K1``'s modes (``h lambda`` of ``M^-1 K1``) the
+    cap softens at the start pose and at the path's stiffest point; refuses
+    (:class:`~.errors.SetupError`, unless ``allow_unstable_sampling``) a cap
+    that softens more than :data:`MAX_CAPPED_SHARE` of them at the start,
+    naming the factor on ``K1`` that leaves no more than that above it."""
+    robot, c, cap = resolved.robot, resolved.controller, report.stiffness_cap
+    K1 = np.diag(np.asarray(c.K1, dtype=float))
+    h = resolved.station_period
+
+    def modes(q):
+        return np.sort(h * np.linalg.eigvals(np.linalg.solve(robot.mass_matrix(q), K1)).real)[::-1]
+
+    start = modes(robot.initial_positions)
+    allowed = int(MAX_CAPPED_SHARE * robot.n)
+    above = int(np.sum(start > cap))
+    if above > allowed and not c.allow_unstable_sampling:
+        factor = math.floor(1000.0 * cap / start[allowed]) / 1000.0
+        raise SetupError(f"--driver franka: controller.K1: with {_ticks(delay_budget)} K1's modes are capped at h * "
+                         f"lambda = {cap:.3g} at every sample, which softens {above} of its {robot.n} modes at the "
+                         f"start pose (h * lambda {', '.join(f'{x:.3g}' for x in start[:above])}), more than the "
+                         f"light ones the cap is for (docs/sampling.md, along the path): scale controller.K1 by "
+                         f"{factor:.3f} or less, or a smaller --delay-budget")
+    words = f"{above} of {robot.n} at the start (the stiffest {start[0]:.3g})"
+    if along is not None:
+        words += (f", {int(np.sum(modes(along.q) > cap))} at the path's stiffest point (t = {along.time:.2f} s, "
+                  f"{along.h_lambda:.3g})")
+    log.warning("controller: K1's modes capped at h * lambda = %.3g at every sample for %s (docs/sampling.md, "
+                "along the path): %s", cap, _ticks(delay_budget), words)
+
+
 def path_h_lambda(resolved, controller, epsilon: float):
     """The sampling rule's number along the scenario's path over its
     duration (:func:`~drake_anc.resolution.joint_path.path_stiffness`, the
-    design model, ``controller``'s gains at the robust term's ``epsilon``),
-    or None for an arm without a path known in advance (none here)."""
-    if resolved.path is None:
-        return None
+    design model, ``controller``'s gains at the robust term's ``epsilon``)."""
     return path_stiffness(resolved.robot, resolved.path, resolved.scenario.duration, controller.K1,
                           controller.robust_bound, epsilon, resolved.station_period, controller.null_space_gain)
 

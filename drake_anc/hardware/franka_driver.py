@@ -713,6 +713,9 @@ class FrankaSide:
         """None while the control loop runs, else ``(reason, joint, value)``."""
         return self.loop.ended(self.loop_context())
 
+    def _stopped(self) -> bool:
+        return self.diverged is not None or self.ended() is not None
+
     def initialize(self):
         """The Simulator, not yet started (the first tick is at t = 0)."""
         if self.simulator is None:
@@ -731,7 +734,7 @@ class FrankaSide:
             if self.ended() is not None or self.diverged is not None:
                 break
             k = int(self.loop.state_vector(self.loop_context())[self.loop._x.tick])
-            self.pickup.advance(simulator, (k + 0.5) * PERIOD)
+            self.pickup.advance(simulator, (k + 0.5) * PERIOD, self._stopped)
             done += 1
         return done
 
@@ -761,7 +764,7 @@ class FrankaSide:
         t = self.context.get_time()
         while t < duration - 1e-12 and self.diverged is None and self.ended() is None:
             t = min(duration, t + report_period)
-            self.pickup.advance(simulator, t)
+            self.pickup.advance(simulator, t, self._stopped)
             log.info("robot: %s", self.summary_line())
             if should_stop is not None and should_stop():
                 break

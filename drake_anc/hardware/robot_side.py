@@ -653,7 +653,7 @@ class RobotSide:
         t = self.context.get_time()
         while t < duration - 1e-12 and self.diverged is None:
             t = min(duration, t + report_period)
-            self.pickup.advance(simulator, t)
+            self.pickup.advance(simulator, t, lambda: self.diverged is not None)
             log.info("robot: %s", self.summary_line())
             if should_stop is not None and should_stop():
                 break
@@ -744,12 +744,14 @@ class PayloadPickup:
         self.station = station
         self.pending = getattr(station, "pickup", None)  # (time, mass), or None (none, or done)
 
-    def advance(self, simulator, t: float) -> None:
+    def advance(self, simulator, t: float, stopped=lambda: False) -> None:
+        """``AdvanceTo(t)``; ``stopped()``: the run ended on the way (its
+        monitor stopped it: no later step, no pick-up)."""
         pending = self.pending
         if pending is not None and pending[0] <= t:
             simulator.AdvanceTo(pending[0])
-            if simulator.get_context().get_time() < pending[0] - 1e-12:
-                return  # stopped early (diverged, the loop ended): no later step
+            if stopped() or simulator.get_context().get_time() < pending[0] - 1e-12:
+                return
             self.station.set_payload_mass(simulator.get_mutable_context(), pending[1])
             log.info("robot: t = %.3f s: payload of %.3g kg picked up", pending[0], pending[1])
             self.pending = None

@@ -218,7 +218,7 @@ def _delay_step_scale(a: float, steps: float, d: int, h_lambda: float) -> float:
 
 def _where_words(report) -> str:
     """`` on the path at t = ... s`` where the path's value is the larger, else ``""``."""
-    if report.path_h_lambda is None or report.path_h_lambda <= report.h_lambda:
+    if report.path_h_lambda is None or report.worst_h_lambda != report.path_h_lambda:
         return ""
     return f" on the path at t = {report.path_time:.2f} s"
 
@@ -404,13 +404,11 @@ class SamplingReport:
     @property
     def worst_h_lambda(self) -> float:
         """``h_lambda``, or its value along the path where that is larger;
-        with ``K1``'s modes capped, at most the cap (with a robust slope,
-        the larger of the cap and the start's value, to which the slope
-        schedule holds ``K1_eff`` and the slope)."""
+        with ``K1``'s modes capped and no robust slope, at most the cap
+        (with a slope the cap is not counted: it holds ``K1`` alone)."""
         worst = self.h_lambda if self.path_h_lambda is None else max(self.h_lambda, self.path_h_lambda)
-        if self.stiffness_cap is not None:
-            worst = min(worst, self.stiffness_cap if self.robust_slope == 0.0 else
-                        max(self.stiffness_cap, self.h_lambda))
+        if self.stiffness_cap is not None and self.robust_slope == 0.0:
+            worst = min(worst, self.stiffness_cap)
         return worst
 
     @property

@@ -380,6 +380,9 @@ def test_the_sampling_rule_at_the_budget_caps_k1_along_the_path(panda_lab, caplo
     assert limit == pytest.approx(0.2724, abs=1e-3) and one.stiffness_cap == pytest.approx(0.8 * limit, rel=1e-12)
     assert one.worst_h_lambda == one.stiffness_cap and one.stable and delay_step_scale(one) == 1.0
     assert weight_warnings(caplog) == []
+    (said,) = [r.getMessage() for r in caplog.records if "K1's modes capped" in r.getMessage()][:1]
+    assert "at h * lambda = 0.218 at every sample for the protocol's tick" in said
+    assert "1 of 7 at the start (the stiffest 0.24), 1 at the path's stiffest point (t = 15.71 s, 0.596)" in said
     assert "0.596 at most along the path (t = 15.71 s)" in one.message()
     assert "K1's modes capped at h * lambda = 0.218 at every sample" in one.message()
     caplog.clear()
@@ -395,6 +398,22 @@ def test_the_sampling_rule_at_the_budget_caps_k1_along_the_path(panda_lab, caplo
     assert weights.lag_factor == unscaled.lag_factor
     terms = build_controller_diagram(three).GetSubsystemByName("torque_controller").GetSubsystemByName("terms")
     assert terms.slope_schedule.stiffness_target == report.stiffness_cap
+
+
+def test_a_cap_that_reaches_the_heavy_modes_is_refused_and_names_the_factor_on_k1(panda_lab):
+    """At 4 ticks the cap (0.8 x 0.0725) would soften 4 of the Panda's 7
+    modes at the start pose (0.240, 0.157, 0.133, 0.085), more than the
+    light half: refused, the line naming the factor on K1 that leaves three
+    above it; K1 scaled by it runs at 4 ticks."""
+    with pytest.raises(SetupError) as refused:
+        with_command_delay(panda_lab, 4)
+    line = str(refused.value)
+    assert "K1's modes are capped at h * lambda = 0.058 at every sample, which softens 4 of its 7 modes" in line
+    factor = float(re.search(r"scale controller.K1 by ([0-9.]+) or less", line).group(1))
+    assert factor == pytest.approx(0.058 / 0.0854, abs=0.01)
+    changed = copy.deepcopy(panda_lab.scenario)
+    changed.controller.K1 = [factor * k for k in changed.controller.K1]
+    assert with_command_delay(resolve(changed, warn=False), 4).sampling.stiffness_cap == pytest.approx(0.058, abs=1e-3)
 
 
 def test_the_sampling_rule_at_the_budget_refuses_where_no_step_is_stable_and_names_the_factor_on_k1(panda_lab):

@@ -46,10 +46,13 @@ def test_the_franka_side_picks_the_payload_up_at_its_time_and_the_arm_sags():
 
 def test_the_robot_side_of_the_other_protocol_picks_it_up_too():
     """The default protocol's robot side (no controller awaited): no payload
-    before the pick-up's time, the 2 kg after it."""
+    until the pick-up's time, the 2 kg from it on (set when the run reaches
+    50 ms, before the step after it)."""
     side = build_robot_side(load_scenario(data=PANDA_PICKUP), DrakeLcm("memq://"),
                             RobotSideConfig(wait_for_controller=False), realtime=False, telemetry=False)
-    side.run(0.04)
-    assert payload_mass(side) == 0.0
-    side.run(0.3)
+    side.run(0.0499)
+    assert payload_mass(side) == 0.0 and side.pickup.pending == (0.05, 2.0)
+    side.run(0.0501)
     assert payload_mass(side) == 2.0 and side.pickup.pending is None
+    side.run(0.3)
+    assert payload_mass(side) == 2.0
