@@ -178,15 +178,16 @@ def delay_step_scale(report: "SamplingReport") -> float:
     smaller step is a slower integral of the same law; the slow modes'
     limit on it only rises.  1 without a drive or with at most one tick of
     delay (the step as it was designed), and where no step is stable (the
-    held loop unstable, which the sampling rule refuses).  With the path
-    checked (``path_h_lambda``, docs/sampling.md, "Along the path"), at any
-    delay and for the larger ``h lambda_max`` of the start and the path."""
-    if report.lag is None or report.command_delay < 2 and report.path_h_lambda is None:
+    held loop unstable, which the sampling rule refuses).  From the start
+    pose's ``h lambda_max``, uncapped, also where ``K1``'s modes are capped
+    along the path (docs/sampling.md, "Along the path": the smaller step is
+    what held the start over LCM with answers several ticks late)."""
+    if report.lag is None or report.command_delay < 2:
         return 1.0
     # cached: the controller's start asks for it three times (its note, the
     # weight-loop warning, the block's step); each is a few bisections
     return _delay_step_scale(float(report.lag.a), float(report.lag.steps), int(report.command_delay),
-                             float(report.worst_h_lambda))
+                             float(report.h_lambda))
 
 
 @functools.lru_cache(maxsize=64)

@@ -369,8 +369,8 @@ def test_the_sampling_rule_at_the_budget_caps_k1_along_the_path(panda_lab, caplo
     protocol's tick the held loop is stable below 0.520 and law (26)'s step
     below 0.272, and K1's modes are capped at 0.8 of the latter (0.218) at
     every sample, so the step runs unscaled and unwarned; at 3 ticks the cap
-    follows the step's limit there (0.8 x 0.109), still unscaled; the
-    controller's weight step is the same at every budget."""
+    follows the step's limit there (0.8 x 0.109) and the step is scaled for
+    the start pose's uncapped mode as before the cap (by about 0.17, said)."""
     with caplog.at_level(logging.WARNING, logger="drake_anc.hardware.controller"):
         one = with_command_delay(panda_lab).sampling
     assert one == with_command_delay(panda_lab, 1).sampling and one.command_delay == 1
@@ -391,11 +391,13 @@ def test_the_sampling_rule_at_the_budget_caps_k1_along_the_path(panda_lab, caplo
     report = three.sampling
     assert report.command_delay == 3 and report.stable and report.stable_limit == pytest.approx(0.2731, abs=1e-4)
     assert report.stiffness_cap == pytest.approx(0.8 * weight_loop_limit(report.lag, 3), rel=1e-12)
-    assert report.stiffness_cap == pytest.approx(0.0875, abs=1e-3) and delay_step_scale(report) == 1.0
-    assert weight_warnings(caplog) == []
+    assert report.stiffness_cap == pytest.approx(0.0875, abs=1e-3)
+    assert delay_step_scale(report) == pytest.approx(0.170, abs=2e-3)
+    (line,) = weight_warnings(caplog)
+    assert "step scaled by 0.17" in line and "a delay budget of 3 ticks" in line
     weights = build_controller_diagram(three).GetSubsystemByName("weight_adaptation")
     unscaled = build_controller_diagram(with_command_delay(panda_lab)).GetSubsystemByName("weight_adaptation")
-    assert weights.lag_factor == unscaled.lag_factor
+    assert weights.lag_factor == pytest.approx(delay_step_scale(report) * unscaled.lag_factor, rel=1e-12)
     terms = build_controller_diagram(three).GetSubsystemByName("torque_controller").GetSubsystemByName("terms")
     assert terms.slope_schedule.stiffness_target == report.stiffness_cap
 
@@ -442,8 +444,9 @@ def test_the_sampling_rule_at_the_budget_refuses_where_no_step_is_stable_and_nam
 def test_the_app_refuses_a_bad_delay_budget_and_runs_at_a_good_one(panda_lab, capsys, caplog):
     """``apps/controller.py --delay-budget``: exit 2 and one line for 0, -1,
     'x' and on the other driver; on panda_lab 8 ticks refused before
-    anything runs (the same line), 3 started with K1's modes capped and
-    said (here waiting for a driver that never comes: exit 5).  (The
+    anything runs (the same line), 3 started with K1's modes capped and the
+    network's step scaled, both said (here waiting for a driver that never
+    comes: exit 5).  (The
     ``panda_lab`` fixture has the Panda's file parsed already: Drake's parser
     notes once per process what it ignores, a warning line of its own.)"""
     url = f"udpm://239.255.76.67:{random.randint(20000, 30000)}?ttl=0"
@@ -462,7 +465,8 @@ def test_the_app_refuses_a_bad_delay_budget_and_runs_at_a_good_one(panda_lab, ca
                                   "panda_lab", "--lcm-url", url, "--start-timeout", "0.1")
     assert code == EXIT_NO_PEER, err
     assert "the sampling rule with 3 ticks between a status and the tick its answer acts at" in out
-    assert weight_warnings(caplog) == []  # the cap, not a smaller step
+    (line,) = weight_warnings(caplog)
+    assert "step scaled by 0.17 for a delay budget of 3 ticks" in line
     assert any("K1's modes capped at h * lambda = 0.0875 at every sample" in r.getMessage() for r in caplog.records)
 
 
