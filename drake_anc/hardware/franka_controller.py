@@ -557,8 +557,8 @@ def path_h_lambda(resolved, controller, epsilon: float):
     """The sampling rule's number along the scenario's path over its
     duration (:func:`~drake_anc.resolution.joint_path.path_stiffness`, the
     design model, ``controller``'s gains at the robust term's ``epsilon``)."""
-    return path_stiffness(resolved.robot, resolved.path, resolved.scenario.duration, controller.K1,
-                          controller.robust_bound, epsilon, resolved.station_period, controller.null_space_gain)
+    return path_stiffness(resolved.robot, resolved.path, resolved.scenario.duration, controller,
+                          controller.robust_bound, epsilon, resolved.station_period)
 
 
 # ---------------------------------------------------------------- the node
