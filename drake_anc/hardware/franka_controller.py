@@ -26,7 +26,7 @@ from drake import lcmt_panda_status
 from .. import scenario as sc
 from ..controller.command_limits import LIMIT_MARGIN
 from ..resolution import resolve, sampling_rule
-from ..resolution.joint_path import path_stiffness
+from ..resolution.joint_path import design_path, path_stiffness
 from ..resolution.sampling import DELAY_STEP_MARGIN, delay_step_scale, weight_loop_limit, weight_loop_warning
 from .controller_side import ControllerNodeBase, ControllerSideConfig, controller_period, fixed_rate_scenario
 from .errors import SetupError
@@ -466,9 +466,10 @@ def with_command_delay(resolved, delay_budget: int = 1):
     if not isinstance(c, sc.AdaptiveNn) or resolved.station_period == 0:
         return resolved
     report = sampling_rule(resolved.robot, c, resolved.station_period, resolved.actuators, command_delay=delay_budget)
-    along = path_h_lambda(resolved, c, report.effective_epsilon)
-    if along is not None:
-        report = replace(report, path_h_lambda=along.h_lambda, path_time=along.time)
+    path = design_path(resolved.robot, resolved.path, resolved.scenario.duration, c)
+    along = path_stiffness(resolved.robot, path, c.K1, c.robust_bound, report.effective_epsilon,
+                           resolved.station_period)
+    report = replace(report, path_h_lambda=along.h_lambda, path_time=along.time)
     report = replace(report, stiffness_cap=stiffness_cap(report, c.network.enabled))
     if report.stiffness_cap is not None:
         check_capped_modes(resolved, report, along, delay_budget)
@@ -476,9 +477,8 @@ def with_command_delay(resolved, delay_budget: int = 1):
         k1_alone = replace(c, robust_bound=[0.0] * resolved.robot.n)
         k1 = sampling_rule(resolved.robot, k1_alone, resolved.station_period, resolved.actuators,
                            command_delay=delay_budget).h_lambda
-        along_k1 = path_h_lambda(resolved, k1_alone, math.inf)
-        if along_k1 is not None:
-            k1 = max(k1, along_k1.h_lambda)
+        k1 = max(k1, path_stiffness(resolved.robot, path, c.K1, np.zeros(resolved.robot.n), math.inf,
+                                    resolved.station_period).h_lambda)
         advice = []
         if report.robust_slope > 0.0 and not c.rate_aware_robust_term:
             advice.append("set controller.rate_aware_robust_term: true")
@@ -545,20 +545,11 @@ def check_capped_modes(resolved, report, along, delay_budget: int) -> None:
                          f"start pose (h * lambda {', '.join(f'{x:.3g}' for x in start[:above])}), more than the "
                          f"light ones the cap is for (docs/sampling.md, along the path): scale controller.K1 by "
                          f"{factor:.3f} or less, or a smaller --delay-budget")
-    words = f"{above} of {robot.n} at the start (the stiffest {start[0]:.3g})"
-    if along is not None:
-        words += (f", {int(np.sum(modes(along.q) > cap))} at the path's stiffest point (t = {along.time:.2f} s, "
-                  f"{along.h_lambda:.3g})")
+    words = (f"{above} of {robot.n} at the start (the stiffest {start[0]:.3g}), "
+             f"{int(np.sum(modes(along.q) > cap))} at the path's stiffest point (t = {along.time:.2f} s, "
+             f"{along.h_lambda:.3g})")
     log.warning("controller: K1's modes capped at h * lambda = %.3g at every sample for %s (docs/sampling.md, "
                 "along the path): %s", cap, _ticks(delay_budget), words)
-
-
-def path_h_lambda(resolved, controller, epsilon: float):
-    """The sampling rule's number along the scenario's path over its
-    duration (:func:`~drake_anc.resolution.joint_path.path_stiffness`, the
-    design model, ``controller``'s gains at the robust term's ``epsilon``)."""
-    return path_stiffness(resolved.robot, resolved.path, resolved.scenario.duration, controller,
-                          controller.robust_bound, epsilon, resolved.station_period)
 
 
 # ---------------------------------------------------------------- the node

@@ -27,21 +27,24 @@ class PathStiffness:
     q: np.ndarray
 
 
-def path_stiffness(robot, path, duration: float, controller, bound, epsilon: float, period: float,
-                   step: float = PATH_STEP) -> PathStiffness:
-    """The sampling rule's number along ``path`` (anything with
-    ``evaluate(t)``, e.g. ``resolved.path``) over ``duration``: the design
-    model's ``h lambda_max(M(q)^-1 (K1 + slope))`` at the configurations of
-    :func:`~.gains.path_configurations` every ``step`` s (with
-    ``controller``'s ``Kp``, ``Kv``, null-space gain and condition limit),
-    ``slope = 2 ku dM1^2 / epsilon`` for ``bound`` (``epsilon``: the
-    rate-aware term's effective ``eps1``, as at the start); its largest
+def design_path(robot, path, duration: float, controller, step: float = PATH_STEP):
+    """The design path's configurations every ``step`` s over ``duration``
+    (:func:`~.gains.path_configurations` of ``path``, anything with
+    ``evaluate(t)`` such as ``resolved.path``, with ``controller``'s ``Kp``,
+    ``Kv``, null-space gain and condition limit): a ``PathSamples``."""
+    return path_configurations(robot, path, duration, Kp=controller.Kp, Kv=controller.Kv,
+                               null_space_gain=controller.null_space_gain,
+                               max_condition_number=controller.max_condition_number, step=step,
+                               samples=int(math.floor(float(duration) / step + 1e-9)) + 1)
+
+
+def path_stiffness(robot, samples, K1, bound, epsilon: float, period: float) -> PathStiffness:
+    """The sampling rule's number at the configurations of ``samples``
+    (:func:`design_path`): the design model's ``h lambda_max(M(q)^-1 (K1 +
+    slope))``, ``slope = 2 ku dM1^2 / epsilon`` for ``bound`` (``epsilon``:
+    the rate-aware term's effective ``eps1``, as at the start); its largest
     value and where."""
-    samples = path_configurations(robot, path, duration, Kp=controller.Kp, Kv=controller.Kv,
-                                  null_space_gain=controller.null_space_gain,
-                                  max_condition_number=controller.max_condition_number, step=step,
-                                  samples=int(math.floor(float(duration) / step + 1e-9)) + 1)
-    K1 = np.asarray(controller.K1, dtype=float)
+    K1 = np.asarray(K1, dtype=float)
     with np.errstate(over="ignore", divide="ignore"):
         slope = robust_slope(np.asarray(bound, dtype=float), epsilon)
     values = np.array([_h_lambda(M, K1, slope, period) for M in robot.mass_matrices(samples.positions)])
@@ -49,4 +52,4 @@ def path_stiffness(robot, path, duration: float, controller, bound, epsilon: flo
     return PathStiffness(h_lambda=float(values[i]), time=float(samples.times[i]), q=samples.positions[i].copy())
 
 
-__all__ = ["PATH_STEP", "PathStiffness", "path_stiffness"]
+__all__ = ["PATH_STEP", "PathStiffness", "design_path", "path_stiffness"]

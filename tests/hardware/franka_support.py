@@ -22,6 +22,19 @@ from drake_anc.hardware.messages import encode_pose
 from drake_anc.hardware.start_checks import pose_to_transform, transform_to_pose
 from drake_anc.resolution.bench import resolve_sensor
 
+#: The Panda at its start pose, no disturbance, no controller section (the
+#: driver's own behaviour; 2 s).
+PANDA_QUIET = """\
+name: panda_quiet
+duration: 2.0
+robot:
+  model: package://example-robot-data/robots/panda_description/urdf/panda.urdf
+  end_effector_frame: panda_link8
+  initial_positions: [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785]
+  disturbance_scale: 0.0
+"""
+
+
 #: The Panda (scenarios/panda.yaml's arm and path) with a motion capture at
 #: 120 Hz, 8 ms late, its frame 5 mm off the arm's base (the controller does
 #: not know it), no noise, no dropouts; the Franka's drives (:func:`panda_mocap`).

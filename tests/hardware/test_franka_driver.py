@@ -20,6 +20,7 @@ from pydrake.lcm import DrakeLcm
 from pydrake.systems.analysis import Simulator
 
 from app_support import REPO, app_command, assert_one_line, run_here
+from franka_support import PANDA_QUIET
 
 from drake_anc.cli.common import EXIT_BAD_INPUT, EXIT_OK
 from drake_anc.hardware import franka_driver as fd
@@ -41,15 +42,6 @@ POSE = np.array([0.3, 0.1, 0.5, 1.0, 0.0, 0.0, 0.0])
 A_30HZ = fd.low_pass_gain(30.0, H)
 
 #: The Panda without Section V's disturbance: at rest, gravity compensated, nothing moves it.
-PANDA_QUIET = """\
-name: panda_quiet
-duration: 2.0
-robot:
-  model: package://example-robot-data/robots/panda_description/urdf/panda.urdf
-  end_effector_frame: panda_link8
-  initial_positions: [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785]
-  disturbance_scale: 0.0
-"""
 
 
 def command(utime, torque, mode=fd.CONTROL_MODE_TORQUE, position=(), velocity=()):

@@ -3,22 +3,16 @@
 over LCM never felt it."""
 
 import numpy as np
+from franka_support import PANDA_QUIET
 from pydrake.lcm import DrakeLcm
 
 from drake_anc.hardware import franka_driver as fd
 from drake_anc.hardware.robot_side import RobotSideConfig, build_robot_side
 from drake_anc.scenario import load_scenario
 
-PANDA_PICKUP = """\
-name: panda_pickup
-duration: 0.3
-robot:
-  model: package://example-robot-data/robots/panda_description/urdf/panda.urdf
-  end_effector_frame: panda_link8
-  initial_positions: [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785]
-  disturbance_scale: 0.0
-  pickup: {mass: 2.0, position: [0.0, 0.0, 0.05], time: 0.05}
-"""
+#: The quiet Panda for 0.3 s, 2 kg picked up at 50 ms.
+PANDA_PICKUP = (PANDA_QUIET.replace("duration: 2.0", "duration: 0.3")
+                + "  pickup: {mass: 2.0, position: [0.0, 0.0, 0.05], time: 0.05}\n")
 
 
 def payload_mass(side):

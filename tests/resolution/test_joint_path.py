@@ -6,7 +6,7 @@ import pytest
 
 from drake_anc.resolution import resolve
 from drake_anc.resolution.gains import path_configurations
-from drake_anc.resolution.joint_path import path_stiffness
+from drake_anc.resolution.joint_path import design_path, path_stiffness
 from drake_anc.resolution.sampling import _h_lambda
 from drake_anc.run import simulate
 from drake_anc.scenario import load_scenario
@@ -41,7 +41,8 @@ def test_the_stiffness_along_the_path_is_the_closed_loops(lab):
     logged = np.array([_h_lambda(M, K1, zero, h) for M in lab.robot.mass_matrices(log_q[::10])])
     assert np.abs(along - logged).max() < 0.01
     assert along[0] == pytest.approx(0.240, abs=1e-3) and along[-1] == pytest.approx(0.40, abs=0.02)
-    stiff = path_stiffness(lab.robot, lab.path, 6.0, c, zero, np.inf, h)
+    assert np.array_equal(design_path(lab.robot, lab.path, 6.0, c).positions, q)
+    stiff = path_stiffness(lab.robot, samples, K1, zero, np.inf, h)
     assert stiff.h_lambda == pytest.approx(along.max(), abs=5e-3) and stiff.time > 5.0
     np.testing.assert_allclose(stiff.q, q[int(round(stiff.time / 0.01))], atol=0.0)
 
@@ -52,6 +53,7 @@ def test_a_robust_slope_adds_to_the_stiffness_along_the_path(lab):
     an infinite ``eps1``."""
     c = lab.controller
     h = lab.station_period
-    alone = path_stiffness(lab.robot, lab.path, 2.0, c, np.zeros(7), np.inf, h)
-    assert path_stiffness(lab.robot, lab.path, 2.0, c, np.ones(7), np.inf, h).h_lambda == alone.h_lambda
-    assert path_stiffness(lab.robot, lab.path, 2.0, c, np.ones(7), 0.5, h).h_lambda > 1.05 * alone.h_lambda
+    path = design_path(lab.robot, lab.path, 2.0, c)
+    alone = path_stiffness(lab.robot, path, c.K1, np.zeros(7), np.inf, h)
+    assert path_stiffness(lab.robot, path, c.K1, np.ones(7), np.inf, h).h_lambda == alone.h_lambda
+    assert path_stiffness(lab.robot, path, c.K1, np.ones(7), 0.5, h).h_lambda > 1.05 * alone.h_lambda
