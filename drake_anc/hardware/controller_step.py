@@ -45,6 +45,7 @@ class ControllerStep:
         self.diagram = diagram
         self.period = float(period)
         self._kept_start = None  # on a resume, the trajectory's latched states (restore)
+        self._last_pose, self._last_stamp = None, None  # the pose input's array (by identity) and stamp
         n = len(initial_positions)
         self._warm_up(np.concatenate([initial_positions, np.zeros(n)]),
                       IDENTITY_POSE if warm_pose is None else warm_pose)
@@ -98,30 +99,39 @@ class ControllerStep:
 
     # ------------------------------------------------------------ one sample
 
-    def bridge(self, missed_times, keep=()) -> None:
+    def bridge(self, missed_times, keep=(), resume_at=None) -> None:
         """The held update of each missed sample (at its task time) of a
-        fixed-rate controller (``keep``: as for :meth:`advance_discrete`); a
-        continuous-time one integrates across them in :meth:`set_sample`."""
-        if self.discrete:
+        fixed-rate controller (``keep``: as for :meth:`advance_discrete`),
+        with the inputs as they are; then the time set back to ``resume_at``
+        (if given: bridging after a sample's answer, before its own update).
+        A continuous-time one integrates across them in :meth:`set_sample`."""
+        if self.discrete and len(missed_times):
             for t in missed_times:
                 self.context.SetTime(t)
                 self.advance_discrete(keep)
+            if resume_at is not None:
+                self.context.SetTime(resume_at)
 
     def set_sample(self, t: float, joint_state, pose, first: bool, stamp=None) -> None:
         """Task time ``t`` and this sample's inputs; at the ``first`` sample
         the diagram's initialization events run (e.g. a filter started at
         the measured pose), with the first inputs.  ``stamp``: the pose's
         capture time (task time) for a diagram with ``pose_stamp`` (None:
-        ``t``, the pose taken as of this sample)."""
+        ``t``, the pose taken as of this sample).  The pose input is set only
+        for a new sample: another array object or another stamp (a caller
+        hands a new array for each sample, never one changed in place)."""
         if self.continuous and not first:
             if t > self.context.get_time() + 1e-12:
                 self.simulator.AdvanceTo(t)  # the inputs held across the missed samples
-        else:
+        elif first or t != self.context.get_time():  # (at t already: prefetched)
             self.context.SetTime(t)
         self._joint_state.GetMutableData().get_mutable_value().SetFromVector(joint_state)
-        self._pose.GetMutableData().get_mutable_value().SetFromVector(pose)
-        if self._stamp is not None:
-            self._stamp.GetMutableData().get_mutable_value().SetFromVector([t if stamp is None else stamp])
+        stamp = t if stamp is None else stamp
+        if first or pose is not self._last_pose or stamp != self._last_stamp:  # (a new sample: 120 Hz, not 1 kHz)
+            self._pose.GetMutableData().get_mutable_value().SetFromVector(pose)
+            if self._stamp is not None:
+                self._stamp.GetMutableData().get_mutable_value().SetFromVector([stamp])
+            self._last_pose, self._last_stamp = pose, stamp
         if first:
             if self.continuous:
                 self.simulator.Initialize()
@@ -142,6 +152,15 @@ class ControllerStep:
                 self.advance_discrete()
         elif self.continuous:
             self.simulator.AdvanceTo(t_next)
+
+    def prefetch(self, t_next: float) -> None:
+        """Off the critical path, after a fixed-rate controller's update: the
+        time set to the next sample's ``t_next`` and the reference evaluated
+        there (it depends on time and states alone), so that the next
+        status's update starts from it; a status at another time sets its own."""
+        if self.discrete:
+            self.context.SetTime(t_next)
+            self._reference.Eval(self.context)
 
     def advance_discrete(self, keep=()) -> None:
         """The unique periodic discrete update at the context's time; the

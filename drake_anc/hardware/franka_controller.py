@@ -58,8 +58,16 @@ REST_HOLD_TIME = 0.1
 #: resumes             times control resumed on the motion capture's return
 #: clipped_commands    commands clipped to the drives' limits before they left
 #: stale_status        statuses not answered because a newer one was already in (after a stall)
+#: skipped_samples     missed samples beyond :data:`MAX_BRIDGED` before an answered status: their
+#:                     update not run (the states held across them)
 FRANKA_COUNTERS = ("poses", "old_pose", "duplicate_pose", "status_before_pose", "rests", "rest_updates", "resumes",
-                   "clipped_commands", "stale_status")
+                   "clipped_commands", "stale_status", "skipped_samples")
+
+#: Missed samples bridged by the held update after an answer, at most (the
+#: newest ones); the others are skipped, the states held across them, so
+#: that catching up after a stall costs at most this many extra updates
+#: (docs/hardware.md, "Behind: the answer first").
+MAX_BRIDGED = 3
 
 _FP_STATUS = fingerprint(lcmt_panda_status)
 
@@ -589,6 +597,7 @@ class FrankaControllerNode(ControllerNodeBase):
         self.last_tau = None
         self._stamp_cache = None  # (stamp_us, task stamp) of the newest sample, fixed at its first use
         self._rest_began = 0.0  # task time of the current rest's start
+        self._missed = ()  # task times of the missed samples to bridge after this answer
         super().__init__(scenario, lcm, config)
         sensor = self.resolved.sensor
         self.latency, self.fresh_age = float(sensor.config.latency), sensor.config.latency + 1.5 / sensor.config.rate_hz
@@ -668,12 +677,12 @@ class FrankaControllerNode(ControllerNodeBase):
             self.counts["rest_updates"] += 1
         else:
             tau = self.step.command()
-            if not np.all(np.isfinite(tau)):
+            if not math.isfinite(tau.sum()):  # (a NaN or an infinity in any entry)
                 self.diverged = True
                 self._fail(f"non-finite torque at t = {t:.4f} s: {tau}")
                 return
-            clipped = np.clip(tau, -self.limit, self.limit)
-            if np.any(clipped != tau):
+            clipped = np.minimum(np.maximum(tau, -self.limit), self.limit)
+            if (clipped != tau).any():
                 self.counts["clipped_commands"] += 1
             tau = clipped
         payload = encode_command(status.utime, tau)  # the status's wall-clock utime, echoed
@@ -682,10 +691,16 @@ class FrankaControllerNode(ControllerNodeBase):
         # the reference of this sample, evaluated for the command (the update below invalidates it)
         ep = float(np.linalg.norm(self.step.reference_position() - pose[:3]))
         self.last_command, self.k_last, self.last_receive, self.last_tau = payload, k, t_rx, tau
+        # Off the critical path: the missed samples' held updates (the answer went first), then this one's.
+        held = self._held() if self.resting else ()
+        if self._missed:
+            self.step.bridge(self._missed, keep=held, resume_at=t)
+            self._missed = ()
         if self.resting and self.step.discrete:
-            self.step.advance_discrete(self._held())
+            self.step.advance_discrete(held)
         else:
             self.step.advance((k + 1 - self.k_origin) * self.period, hold=False)
+        self.step.prefetch((k + 1 - self.k_origin) * self.period)
         self.counts["updates"] += 1
         if self.checkpoints.due(self.counts["updates"]):
             self.write_checkpoint(status, pose)
@@ -710,12 +725,17 @@ class FrankaControllerNode(ControllerNodeBase):
     def _in_franka_sequence(self, status, k) -> bool:
         """A status after the first, by ``robot_utime``: newer than the last
         answered (a repeat gets the same command again, an older one is
-        dropped), at the controller's rate (``StatusSpacing``); missed samples
-        bridged (held while resting).  Never refused for its grid."""
+        dropped), at the controller's rate (``StatusSpacing``); the missed
+        samples' held updates (held while resting) left for after the answer,
+        :data:`MAX_BRIDGED` of them at most (the others counted
+        ``skipped_samples``).  Never refused for its grid."""
         if not self._next_sample(k):
             return False
-        if k - self.k_last > 1:
-            self.step.bridge(self._missed_times(k), keep=self._held() if self.resting else ())
+        missed = self._missed_times(k) if k - self.k_last > 1 else ()
+        if len(missed) > MAX_BRIDGED:
+            self.counts["skipped_samples"] += len(missed) - MAX_BRIDGED
+            missed = missed[-MAX_BRIDGED:]
+        self._missed = missed
         return True
 
     def _enter_rest(self, t, status, silent):

@@ -75,6 +75,7 @@ def analyse(robot_npz, controller_npz, period):
         "robot_tick_lateness": percentiles(updates[:, 2]),
         "controller_overruns": controller_report["counts"]["overruns"],
         "controller_missed_status": controller_report["counts"]["missed_status"],
+        "controller_skipped_samples": controller_report["counts"].get("skipped_samples"),  # franka only
         "controller_frozen_updates": controller_report["counts"]["frozen_updates"],
         "robot": robot_report, "controller": controller_report,
     }
@@ -515,8 +516,11 @@ def markdown(report) -> str:
                       ("brake events", "brake_events"),
                       ("robot ticks late by over a period", "robot_ticks_late_over_period"),
                       ("controller overruns (receive -> done over a period)", "controller_overruns"),
-                      ("statuses the controller missed", "controller_missed_status")):
+                      ("statuses the controller missed", "controller_missed_status"),
+                      ("of those, skipped (beyond the ones bridged after an answer)", "controller_skipped_samples")):
         value = report.get("rate_hz") if key == "rate_hz" else t.get(key)
+        if key == "controller_skipped_samples" and value is None:
+            continue
         lines.append(f"| {name} | {'' if value is None else value} |")
     if report.get("franka"):
         lines += _franka_markdown(report["franka"])

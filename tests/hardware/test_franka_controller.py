@@ -107,7 +107,7 @@ def test_wall_clock_stamps_are_echoed_time_is_the_robots_and_no_grid_is_asked(sc
     assert all(c.num_joint_position == 0 and c.num_joint_velocity == 0 and c.num_joint_torque == 7
                and c.control_mode_expected == fd.CONTROL_MODE_TORQUE for c in rig.commands)
     assert node.counts["missed_status"] == len(skipped) and node.counts["updates"] == len(sent)
-    assert node.step.context.get_time() == pytest.approx((199 - 9) * H, abs=1e-12)
+    assert node.step.context.get_time() == pytest.approx((200 - 9) * H, abs=1e-12)  # the next sample's, prefetched
     predictor = node.step.diagram.GetSubsystemByName("torque_controller").GetSubsystemByName("pose_predictor")
     history = predictor.GetMyContextFromRoot(node.step.context).get_discrete_state(0).get_value()
     assert history[0] == pytest.approx((199 - 9) * H, abs=1e-12)  # updated at every sample, the missed ones too
@@ -121,6 +121,55 @@ def test_wall_clock_stamps_are_echoed_time_is_the_robots_and_no_grid_is_asked(sc
     rig.status(150, sent[150], arrival=base + 0.2)
     assert node.counts["duplicate_status"] == 1 and node.counts["out_of_order_status"] == 1
     assert len(rig.commands) == before + 1 and rig.commands[-1].utime == sent[199]
+
+
+def _feed(rig, ks, latency, j=0):
+    """Statuses ``ks`` (on the robot's clock, a jittering wall clock) with
+    the 120 Hz samples that came before each; returns the sample count."""
+    base = 100.0
+    for k in ks:
+        r = k * H
+        while j / 120.0 + latency + 40e-6 <= r:
+            rig.sample((MOCAP_EPOCH + j / 120.0) * 1e6, arrival=base + j / 120.0 + latency + 40e-6)
+            j += 1
+        rig.status(k, EPOCH + k * 1000 + (k * 37) % 900, arrival=base + r + 25e-6,
+                   q=rig.q0 + 1e-3 * np.sin(np.arange(7) + k * H))
+    return j
+
+
+def _diagram_states(node):
+    ctx = node.step.context
+    return np.concatenate([ctx.get_discrete_state(i).get_value() for i in range(ctx.num_discrete_state_groups())])
+
+
+def test_after_missed_statuses_the_answer_goes_first_and_at_most_three_are_bridged(scenario, monkeypatch):
+    """After a gap the answer is computed from the states as the last answer
+    left them (the held updates of the missed samples run after it is sent:
+    a controller that bridges none sends the same torque, bit for bit); of
+    five missed samples the newest three are bridged, two skipped (counted),
+    and the next answer carries what the bridged updates did."""
+    from drake_anc.hardware import franka_controller as fc
+    latency = scenario.robot.sensor.latency
+    bridging, none = Injected(scenario), Injected(scenario)
+    monkeypatch.setattr(fc, "MAX_BRIDGED", 3)
+    j = _feed(bridging, range(9, 41), latency)
+    _feed(bridging, [46], latency, j)
+    monkeypatch.setattr(fc, "MAX_BRIDGED", 0)
+    j = _feed(none, range(9, 41), latency)
+    _feed(none, [46], latency, j)
+    assert fc.MAX_BRIDGED == 0 and none.node.counts["skipped_samples"] == 5
+    node = bridging.node
+    assert node.counts["missed_status"] == 5 and node.counts["skipped_samples"] == 2
+    assert node.counts["updates"] == none.node.counts["updates"] == 33
+    np.testing.assert_array_equal(bridging.commands[-1].joint_torque, none.commands[-1].joint_torque)
+    history = node.step.diagram.GetSubsystemByName("torque_controller").GetSubsystemByName("pose_predictor")
+    newest = history.GetMyContextFromRoot(node.step.context).get_discrete_state(0).get_value()[0]
+    assert newest == pytest.approx((46 - 9) * H, abs=1e-12)  # the bridged updates before the answered one's
+    assert not np.array_equal(_diagram_states(node), _diagram_states(none.node))  # the bridged updates ran
+    monkeypatch.setattr(fc, "MAX_BRIDGED", 3)
+    _feed(bridging, [47], latency, j)
+    _feed(none, [47], latency, j)
+    assert np.abs(np.subtract(bridging.commands[-1].joint_torque, none.commands[-1].joint_torque)).max() > 0.0
 
 
 def test_statuses_before_a_fresh_pose_wait_and_a_robot_at_half_the_rate_is_refused(scenario):
@@ -203,9 +252,9 @@ def test_a_checkpoint_is_on_the_robots_clock_and_resumed_from(scenario, tmp_path
     again.sample((MOCAP_EPOCH + 0.040) * 1e6, arrival=100.048)  # elsewhere: the path keeps its start
     again.status(40, EPOCH + 40_000, arrival=100.041)
     assert again.node.refused is None and again.node.k_origin == 8 and len(again.commands) == 1
-    assert again.node.step.context.get_time() == pytest.approx(32 * H)
+    assert again.node.step.context.get_time() == pytest.approx(33 * H)  # the next sample's (prefetched)
     np.testing.assert_allclose(again.node.step.trajectory_states()[0], start)
-    assert np.linalg.norm(again.node.step.reference_position() - reference) < 1e-3  # 3 ms further on the path
+    assert np.linalg.norm(again.node.step.reference_position() - reference) < 1e-3  # 4 ms further on the path
     late = Injected(scenario, checkpoint=str(path))
     late.sample(MOCAP_EPOCH * 1e6, arrival=100.008)
     late.status(20, EPOCH + 20_000, arrival=100.02)
