@@ -14,6 +14,8 @@ import os
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from .. import scenario as sc
 from ..hardware import floor
 from ..hardware.controller_side import fixed_rate_scenario
@@ -41,6 +43,10 @@ CONTROLLER_OWNED = ("--scenario", "--lcm-url", "--channel-prefix", "--rate", "--
 #: How the two sides are started (their apps' ``main``).
 PROGRAMS = {"robot": [sys.executable, "-m", "drake_anc.cli.robot"],
             "controller": [sys.executable, "-m", "drake_anc.cli.controller"]}
+#: The answer floor's stand-in controller (``--driver franka``).
+STAND_IN = [sys.executable, "-m", "drake_anc.cli.answer_floor"]
+#: Seconds of the answer floor under ``--driver franka`` unless told.
+DEFAULT_ANSWER_FLOOR = 20.0
 
 
 def parser() -> ArgumentParser:
@@ -64,6 +70,10 @@ def parser() -> ArgumentParser:
                    "floor)")
     p.add_argument("--floor-busy-seconds", type=nonnegative_seconds, default=None, metavar="S",
                    help="seconds of the floor's busy-poll variant (default: half of --floor-seconds; 0: skip)")
+    p.add_argument("--answer-floor-seconds", type=nonnegative_seconds, default=None, metavar="S",
+                   help=f"--driver franka: seconds of the arm and the motion capture with a stand-in controller "
+                   f"that only holds the joints, before the loop: the share of ticks this machine answers in time "
+                   f"whatever the controller costs (default {DEFAULT_ANSWER_FLOOR:g}; 0: skip)")
     p.add_argument("--out", type=Path, default=None,
                    help="the result folder (default runs/lcm_measure-<rate>hz-<date>-<time>)")
     p.add_argument("--force", action="store_true", help="replace an earlier result, an empty folder or a file at "
@@ -134,6 +144,11 @@ def _main(argv) -> int:
     except ScenarioError as e:
         raise ScenarioError(f"--duration/--rate: {e}") from None
     twin = franka_twin(s, args.rate, delay_budget(controller_args)) if args.driver == "franka" else None
+    if args.driver != "franka" and args.answer_floor_seconds:
+        raise BadInput("--answer-floor-seconds is an option of --driver franka (this package's robot side waits for "
+                       "its controller: no tick goes unanswered)")
+    if args.answer_floor_seconds is None:
+        args.answer_floor_seconds = DEFAULT_ANSWER_FLOOR if args.driver == "franka" else 0.0
     if args.out is None:
         args.out = default_run_folder(default_root(), f"lcm_measure-{args.rate:g}hz", started)
     out = check_destination(args.out, args.force)
@@ -217,6 +232,11 @@ def measure_into(folder: Path, args, scenario, robot, robot_args, controller_arg
     else:
         report["floor_skipped"] = "skipped (--floor-seconds 0)"
     report["driver"] = args.driver
+    if twin is not None and args.answer_floor_seconds > 0:
+        report["answer_floor"] = answer_floor(folder / "answer_floor", folder / "scenario.yaml",
+                                              args.answer_floor_seconds, robot_args, children)
+        if report["answer_floor"].get("failed"):
+            problems.append(f"answer floor: {report['answer_floor']['failed']}")
     if twin is None:
         sides = run_sides(PROGRAMS, folder / "scenario.yaml", args.rate, args.duration, folder, robot_args,
                           controller_args, children=children)
@@ -228,6 +248,8 @@ def measure_into(folder: Path, args, scenario, robot, robot_args, controller_arg
     code, failed = side_failure(sides) if twin is None else franka_side_failure(sides)
     if failed is None and report.get("floor_skipped", "").startswith("failed"):
         code, failed = EXIT_INTERNAL, f"the transport floor {report['floor_skipped']}"
+    if failed is None and (report.get("answer_floor") or {}).get("failed"):
+        code, failed = EXIT_INTERNAL, f"the answer floor failed: {report['answer_floor']['failed']}"
     report["failed"] = failed
     series = traces = None
     robot_npz, controller_npz = folder / "robot.npz", folder / "controller.npz"
@@ -262,6 +284,30 @@ def measure_into(folder: Path, args, scenario, robot, robot_args, controller_arg
     atomic_write_text(folder / "report.md", markdown(json_safe(report)))
     atomic_write_text(folder / "report.json", json.dumps(json_safe(report), indent=1) + "\n")
     return code, failed
+
+
+def answer_floor(folder: Path, scenario_file: Path, seconds: float, robot_args, children) -> dict:
+    """The arm (with ``robot_args``) and the motion capture for ``seconds``,
+    their controller the answer floor's stand-in (``STAND_IN``), into
+    ``folder``: the driver's figures (:func:`franka_figures`) and the
+    stand-in's CPU per answer, or ``failed`` (one line) when the arm's run
+    did not end as it should."""
+    folder.mkdir()
+    sides = run_franka_sides({"robot": PROGRAMS["robot"], "controller": STAND_IN}, scenario_file, seconds, folder,
+                             robot_args, (), children=children)
+    out = {"seconds": seconds}
+    code, failed = franka_side_failure(sides)
+    robot_npz, stand_in_npz = folder / "robot.npz", folder / "controller.npz"
+    if robot_npz.exists():
+        out.update(franka_figures(robot_npz))
+    if stand_in_npz.exists():
+        cpu = np.load(stand_in_npz)["updates"][:, 3] * 1e6
+        out["cpu_per_answer_us"] = float(np.median(cpu)) if cpu.size else None
+    if failed is not None:
+        out["failed"] = one_line(failed)
+    elif "answered_share" not in out:
+        out["failed"] = "the arm wrote no telemetry"
+    return out
 
 
 def side_failure(sides) -> tuple:

@@ -601,7 +601,7 @@ class FrankaControllerNode(ControllerNodeBase):
         super().__init__(scenario, lcm, config)
         sensor = self.resolved.sensor
         self.latency, self.fresh_age = float(sensor.config.latency), sensor.config.latency + 1.5 / sensor.config.rate_hz
-        limiter = _limits(self.resolved)
+        limiter = drive_limits(self.resolved)
         self.limit, self.max_step = limiter
         self.rest = RestCommand(self.robot, self.limit, self.max_step, self.period)
 
@@ -805,7 +805,7 @@ class FrankaControllerNode(ControllerNodeBase):
         return out
 
 
-def _limits(resolved):
+def drive_limits(resolved):
     """The command limiter's limits (the drives' less its margin): per joint
     ``(torque limit, step per sample)``."""
     drives = resolved.actuators

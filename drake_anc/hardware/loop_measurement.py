@@ -523,7 +523,7 @@ def markdown(report) -> str:
             continue
         lines.append(f"| {name} | {'' if value is None else value} |")
     if report.get("franka"):
-        lines += _franka_markdown(report["franka"])
+        lines += _franka_markdown(report["franka"], report.get("answer_floor"))
     tr = report.get("tracking")
     lines += ["", "## Tracking against the in-diagram run", ""]
     if tr:
@@ -551,8 +551,9 @@ def markdown(report) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _franka_markdown(f) -> list:
-    """The driver's figures (:func:`franka_figures`) as a table."""
+def _franka_markdown(f, floor_run=None) -> list:
+    """The driver's figures (:func:`franka_figures`) as a table, with the
+    answer floor's share (``lcm_measure.answer_floor``) when measured."""
     ended = f.get("control_ended")
     how = ("ran to its end" if not ended else
            f"ended at t = {f.get('time')} s: {ended.get('message') or ended.get('reason')}")
@@ -567,6 +568,12 @@ def _franka_markdown(f) -> list:
             ("control_command_success_rate (last 100 ticks)", f.get("success_rate")),
             ("ticks in gravity compensation and damping", f["damping_ticks"]),
             ("commands expired", f["expired"])]
+    if floor_run:
+        what = (f"failed: {floor_run['failed']}" if floor_run.get("failed") else
+                f"{share(floor_run.get('answered_share'))} of {floor_run.get('ticks')} ticks (its CPU per answer "
+                f"{floor_run.get('cpu_per_answer_us') or 0:.0f} us)")
+        rows.append((f"**answer floor**: the same arm and motion capture for {floor_run['seconds']:g} s, the "
+                     f"controller a stand-in that only holds the joints", what))
     return ["", "## The Franka driver", "", "| figure | value |", "|---|---|"] + [f"| {a} | {b} |" for a, b in rows]
 
 

@@ -137,6 +137,8 @@ BAD = [
     ("lcm_measure", ["--transient", "-1"], ["--transient"]),
     ("lcm_measure", ["--floor-seconds", "-1"], ["--floor-seconds"]),
     ("lcm_measure", ["--floor-busy-seconds", "x"], ["--floor-busy-seconds"]),
+    ("lcm_measure", ["--answer-floor-seconds", "-1"], ["--answer-floor-seconds"]),
+    ("lcm_measure", ["--answer-floor-seconds", "5"], ["--answer-floor-seconds", "--driver franka"]),
     ("lcm_measure", ["--rt-priority", "100"], ["--rt-priority"]),
     ("lcm_measure", ["--out", "PROC"], ["--out", "/proc"]),
     ("lcm_measure", ["--out", "UNDER_FILE"], ["--out", "is a file"]),

@@ -91,28 +91,38 @@ def test_lcm_measure_runs_the_three_processes_under_the_franka_protocol(tmp_path
     """``apps/lcm_measure.py --driver franka``: the controller started first
     and waited for, then the motion capture and the arm; the report has the
     driver's figures (its ticks, the answered share, how its loop ended) and
-    the timing of every update.  On this shared machine the loop may end in
+    the timing of every update, and the answer floor (the same arm with a
+    stand-in that only holds the joints).  On this shared machine the loop may end in
     a reflex (exit 1, the folder published, the reflex said): the
     measurement, not the loop, is what is checked here."""
     scenario = tmp_path / "scenario.yaml"
     scenario.write_text(panda_mocap(2.0))
     out = tmp_path / "measured"
     proc = subprocess.run(app_command("lcm_measure", "--driver", "franka", "--scenario", scenario, "--duration", "2",
-                                      "--floor-seconds", "0", "--transient", "0.5", "--out", out),
+                                      "--floor-seconds", "0", "--answer-floor-seconds", "2", "--transient", "0.5",
+                                      "--out", out),
                           cwd=REPO, capture_output=True, text=True, timeout=400, stdin=subprocess.DEVNULL)
     report = json.loads((out / "report.json").read_text())
-    franka = report["franka"]
+    franka, floor_run = report["franka"], report["answer_floor"]
     assert report["driver"] == "franka" and report["sides"]["controller_ready"]
     if proc.returncode == EXIT_OK:
         assert report["failed"] is None and franka["control_ended"] is None and franka["ticks"] == 2000
         assert report["tracking"]["compared_samples"] > 100
-    else:  # a reflex of the arm's state: said, the folder kept
+    elif franka["control_ended"]:  # a reflex of the arm's state: said, the folder kept
         assert proc.returncode == 1 and franka["control_ended"]["reflex"], proc.stderr
         assert "the control loop ended" in report["failed"]
+    else:  # the answer floor's arm, in catch-up bursts on a loaded machine as the loop's may be: said
+        assert proc.returncode == 1 and "failed" in floor_run, proc.stderr
+        assert "the answer floor failed" in report["failed"]
     assert 0 < franka["answered_ticks"] <= franka["ticks"] and franka["expired"] >= 0
+    assert floor_run["seconds"] == 2 and 0 < floor_run["answered_ticks"] <= floor_run["ticks"] <= 2000
+    assert floor_run["cpu_per_answer_us"] > 0
+    if "failed" not in floor_run:  # the stand-in only holds the joints: its arm runs its 2 s
+        assert floor_run["ticks"] == 2000
     assert report["timing"]["controller_cpu_per_update"]["count"] > 0
     md = (out / "report.md").read_text()
     assert "## The Franka driver" in md and "ticks applying the answer to the previous tick's status" in md
+    assert "**answer floor**" in md and (out / "answer_floor" / "robot.npz").exists()
     assert {"controller.log", "mocap.log", "robot.log", "robot.npz", "controller.npz"} <= {p.name for p in out.iterdir()}
 
 
