@@ -103,7 +103,7 @@ class ClosedLoop:
         return out
 
 
-def build_closed_loop(resolved: ResolvedScenario, meshcat=None, trajectory=None) -> ClosedLoop:
+def build_closed_loop(resolved: ResolvedScenario, meshcat=None, trajectory=None, command_ages=None) -> ClosedLoop:
     """One Diagram from one resolved scenario.
 
     Args:
@@ -112,6 +112,8 @@ def build_closed_loop(resolved: ResolvedScenario, meshcat=None, trajectory=None)
         trajectory: a user-written trajectory system to use instead of the
             scenario's (any System with a 19-wide ``reference`` output port,
             ``[pd; pd_dot; pd_ddot; qd; wd; wd_dot]``); the run says which ran.
+        command_ages: a driver's recorded command delays, replayed in the
+            station before its drives (``make_station``), or None.
     Returns:
         The :class:`ClosedLoop`.
     """
@@ -120,7 +122,7 @@ def build_closed_loop(resolved: ResolvedScenario, meshcat=None, trajectory=None)
                         f"got {type(resolved).__name__}")
     s = resolved.scenario
     builder = DiagramBuilder()
-    station = builder.AddNamedSystem("station", make_station(resolved, meshcat=meshcat))
+    station = builder.AddNamedSystem("station", make_station(resolved, meshcat=meshcat, command_ages=command_ages))
     latch = False
     if trajectory is None:
         # On a bench sensor a path relative to the start begins at the measured start pose.

@@ -150,7 +150,7 @@ def warm_up(loop: ClosedLoop, seconds=2e-3) -> float:
 
 def simulate(resolved: ResolvedScenario, meshcat=None, record: bool = False,
              progress: Optional[Callable[[float], None]] = None, chunks: int = 200,
-             trajectory=None) -> RunResult:
+             trajectory=None, command_ages=None) -> RunResult:
     """Builds and runs one resolved scenario.
 
     Args:
@@ -158,11 +158,12 @@ def simulate(resolved: ResolvedScenario, meshcat=None, record: bool = False,
         meshcat: if given, visualise the run there (and record it if ``record``).
         progress: called with the simulated time after each of ``chunks`` slices.
         trajectory: a user-written trajectory system (``build_closed_loop``).
+        command_ages: a driver's recorded command delays to replay (``build_closed_loop``).
     Returns:
         The :class:`RunResult`: the logs up to the end, or up to the
         divergence if the run diverged.
     """
-    loop = build_closed_loop(resolved, meshcat=meshcat, trajectory=trajectory)
+    loop = build_closed_loop(resolved, meshcat=meshcat, trajectory=trajectory, command_ages=command_ages)
     return simulate_closed_loop(loop, record=record, progress=progress, chunks=chunks)
 
 

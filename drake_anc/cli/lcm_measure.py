@@ -7,6 +7,7 @@ it publishes and its exit codes."""
 from __future__ import annotations
 
 import argparse
+import copy
 import datetime
 import functools
 import json
@@ -233,8 +234,8 @@ def measure_into(folder: Path, args, scenario, robot, robot_args, controller_arg
         report["floor_skipped"] = "skipped (--floor-seconds 0)"
     report["driver"] = args.driver
     if twin is not None and args.answer_floor_seconds > 0:
-        report["answer_floor"] = answer_floor(folder / "answer_floor", folder / "scenario.yaml",
-                                              args.answer_floor_seconds, robot_args, children)
+        report["answer_floor"] = answer_floor(folder / "answer_floor", scenario, args.answer_floor_seconds,
+                                              robot_args, children)
         if report["answer_floor"].get("failed"):
             problems.append(f"answer floor: {report['answer_floor']['failed']}")
     if twin is None:
@@ -286,15 +287,22 @@ def measure_into(folder: Path, args, scenario, robot, robot_args, controller_arg
     return code, failed
 
 
-def answer_floor(folder: Path, scenario_file: Path, seconds: float, robot_args, children) -> dict:
-    """The arm (with ``robot_args``) and the motion capture for ``seconds``,
-    their controller the answer floor's stand-in (``STAND_IN``), into
-    ``folder``: the driver's figures (:func:`franka_figures`) and the
-    stand-in's CPU per answer, or ``failed`` (one line) when the arm's run
-    did not end as it should."""
+def answer_floor(folder: Path, scenario, seconds: float, robot_args, children) -> dict:
+    """The arm of ``scenario`` (with ``robot_args``) and the motion capture
+    for ``seconds``, their controller the answer floor's stand-in
+    (``STAND_IN``), into ``folder``: the driver's figures
+    (:func:`franka_figures`) and the stand-in's CPU per answer, or ``failed``
+    (one line) when the arm's run did not end as it should.  The arm picks
+    nothing up (``robot.pickup`` left out: the hold is soft, and on a loaded
+    machine its answers come ticks late; measured, a reflex of joint 1 0.7 s
+    after a 2 kg pick-up): the timing is what is measured."""
     folder.mkdir()
-    sides = run_franka_sides({"robot": PROGRAMS["robot"], "controller": STAND_IN}, scenario_file, seconds, folder,
-                             robot_args, (), children=children)
+    quiet = copy.deepcopy(scenario)
+    quiet.robot.pickup = None
+    quiet.duration = max(float(seconds), 1.0)
+    atomic_write_text(folder / "scenario.yaml", dump_scenario(quiet))
+    sides = run_franka_sides({"robot": PROGRAMS["robot"], "controller": STAND_IN}, folder / "scenario.yaml", seconds,
+                             folder, robot_args, (), children=children)
     out = {"seconds": seconds}
     code, failed = franka_side_failure(sides)
     robot_npz, stand_in_npz = folder / "robot.npz", folder / "controller.npz"

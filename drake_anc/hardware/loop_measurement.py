@@ -35,6 +35,7 @@ from ..outputs.metrics import scored_position  # noqa: E402
 from ..paths import PACKAGE  # noqa: E402
 from ..resolution import resolve  # noqa: E402
 from ..run import simulate  # noqa: E402
+from ..station.command_replay import recorded_ages  # noqa: E402
 from .floor import last_line, percentiles  # noqa: E402
 
 
@@ -378,20 +379,32 @@ def franka_figures(robot_npz) -> dict:
             "diverged": report.get("diverged")}
 
 
-def franka_tracking(robot_npz, resolved, transient):
+def franka_tracking(robot_npz, resolved, transient, replay: bool = True):
     """``|p - p_diagram|`` as :func:`tracking`, the arm's run against the
     in-diagram run of ``resolved``, the scenario as the controller runs it
     on the Franka (``franka_controller_scenario`` and its sampling rule at
-    the delay budget: the sensor, drives, limits and gains; not the
-    protocol's tick, nor the jitter), the arm's log shifted to the
-    controller's time (its origin: the tick of the first status answered)."""
+    the delay budget: the sensor, drives, limits and gains), the arm's log
+    shifted to the controller's time (its origin: the tick of the first
+    status answered).  ``replay``: the twin's station replays the driver's
+    recorded delays (:func:`~drake_anc.station.command_replay.recorded_ages`:
+    at each tick the command of the sample the driver's applied command
+    answered; the protocol's tick and every late or held answer), their
+    distribution in ``replayed``; otherwise it has the drive's tick alone."""
     r = _load(robot_npz)
     status, applied = r["status"], r["applied"]
     if not len(applied):
         return None, None
     first = np.flatnonzero(status[:, 0] == applied[0, 0])
-    t0 = (int(first[0]) if len(first) else 0) * 1e-3  # status i is tick i, at drake-franka-driver's 1 kHz
-    ref = simulate(_pickup_on_the_arms_clock(resolved, t0))
+    k0 = int(first[0]) if len(first) else 0
+    t0 = k0 * 1e-3  # status i is tick i, at drake-franka-driver's 1 kHz
+    extra = {"origin_s": t0}
+    ages = None
+    if replay:
+        updates = r["updates"]
+        ages, damping = recorded_ages(status[:, 0], updates[:, 4], updates[:, 3] > 0)
+        ages, damping = ages[k0:], damping[k0:]
+        extra["replayed"] = replayed_figures(ages, damping)
+    ref = simulate(_pickup_on_the_arms_clock(resolved, t0), command_ages=ages)
     t_ref = ref.logs["t"]
     t = r["log_t"] - t0
     keep = (t >= 0.0) & (t <= t_ref[-1])
@@ -403,7 +416,18 @@ def franka_tracking(robot_npz, resolved, transient):
     def at(x):  # the in-diagram signal at the arm's (shifted) log times
         return np.column_stack([np.interp(t, t_ref, x[:, i]) for i in range(3)])
     p_ref, pd = at(scored_position(ref.logs)), at(ref.logs["pd"])
-    return compare_tracking(t, p, p_ref, pd, transient, ref.diverged, origin_s=t0)
+    return compare_tracking(t, p, p_ref, pd, transient, ref.diverged, **extra)
+
+
+def replayed_figures(ages, damping) -> dict:
+    """The replayed delays' distribution: the share of ticks at 1, 2 and 3 or
+    more ticks, the largest, and the ticks the driver damped (replayed as a
+    hold)."""
+    ages = np.asarray(ages)
+    n = max(1, ages.size)
+    return {"ticks": int(ages.size), "age_1": float(np.sum(ages == 1) / n), "age_2": float(np.sum(ages == 2) / n),
+            "age_3_or_more": float(np.sum(ages >= 3) / n), "max_age": int(ages.max()) if ages.size else None,
+            "damping_ticks": int(np.sum(damping))}
 
 
 def _pickup_on_the_arms_clock(resolved, t0: float):
@@ -535,6 +559,12 @@ def markdown(report) -> str:
                           ("max abs(pd - p) in-diagram", "max_tracking_error_diagram")):
             v = tr.get(key)
             lines.append(f"| {name} | {'' if v is None else f'{v:.3g}'} |")
+        rp = tr.get("replayed")
+        if rp:
+            lines += ["", f"The in-diagram run replays the driver's recorded delays ({rp['ticks']} ticks): the "
+                      f"command of the previous tick's status at {100 * rp['age_1']:.1f} %, of the one before at "
+                      f"{100 * rp['age_2']:.1f} %, older at {100 * rp['age_3_or_more']:.1f} % (up to "
+                      f"{rp['max_age']} ticks); {rp['damping_ticks']} ticks the driver damped, replayed as a hold."]
     else:
         lines.append(report.get("tracking_skipped") or "not compared")
     m = report.get("machine") or {}

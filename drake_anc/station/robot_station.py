@@ -13,6 +13,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Adder, PassThrough, Saturation
 
 from ..resolution import ResolvedScenario, RobotModel
+from .command_replay import CommandReplay
 from .drives import ArmDrives
 from .hardware_interface import HardwareStationInterface
 from .joint_forces import JointFrictionAndDisturbance
@@ -113,10 +114,13 @@ class RobotStation(StationBase):
             at or after it); None: no such body.  Only this plant has it.
         pose_sensor: the resolved ``robot.sensor`` (None: the ideal sensor).
         duration: the run's duration (s), with ``pose_sensor`` (its tables).
+        command_ages: a driver's recorded delays to replay before the drives
+            (:class:`~.command_replay.CommandReplay`, a discrete station
+            only), or None: the command as it comes.
     """
 
     def __init__(self, robot: RobotModel, *, time_step=0.0, meshcat=None, actuation_convention="joint_torque",
-                 name="station", actuators=None, pickup=None, pose_sensor=None, duration=None):
+                 name="station", actuators=None, pickup=None, pose_sensor=None, duration=None, command_ages=None):
         super().__init__(robot, time_step, actuation_convention)
         c = robot.config
         builder = DiagramBuilder()
@@ -148,6 +152,12 @@ class RobotStation(StationBase):
         builder.Connect(forces.GetOutputPort("generalized_force"), plant.get_applied_generalized_force_input_port())
 
         command_in, applied = self._limited_command(builder, robot, actuators)
+        if command_ages is not None:
+            if not self.time_step > 0:
+                raise ValueError("command_ages: a replay of a driver's ticks needs a discrete station")
+            replay = builder.AddNamedSystem("command_replay", CommandReplay(robot.n, self.time_step, command_ages))
+            builder.Connect(replay.get_output_port(), command_in)
+            command_in = replay.get_input_port()
         if actuation_convention == "gravity_excluded":
             gravity = builder.AddNamedSystem("gravity", GravityCompensation(robot))
             total = builder.AddNamedSystem("command_plus_gravity", Adder(2, robot.n))
@@ -206,7 +216,8 @@ def point_mass(mass: float) -> SpatialInertia:
     return SpatialInertia(mass, np.zeros(3), UnitInertia(0.0, 0.0, 0.0))
 
 
-def make_station(resolved: ResolvedScenario, *, meshcat=None, hardware=False, time_step=None, name="station"):
+def make_station(resolved: ResolvedScenario, *, meshcat=None, hardware=False, time_step=None, name="station",
+                 command_ages=None):
     """The station of a resolved scenario.
 
     Args:
@@ -217,6 +228,8 @@ def make_station(resolved: ResolvedScenario, *, meshcat=None, hardware=False, ti
             (:class:`HardwareStationInterface`, in the controller's process).
         time_step: the station's period; default the scenario's (the
             fixed-rate controller's, or 0 for continuous time).
+        command_ages: a driver's recorded command delays, replayed before
+            the drives (``RobotStation``; simulation only).
     Returns:
         The station, a ``Diagram`` with the ports listed on its class.
     """
@@ -230,4 +243,4 @@ def make_station(resolved: ResolvedScenario, *, meshcat=None, hardware=False, ti
                                         name=name, pose_stamp=resolved.sensor is not None)
     return RobotStation(resolved.robot, time_step=period, meshcat=meshcat, actuation_convention=convention,
                         name=name, actuators=resolved.actuators, pickup=resolved.scenario.robot.pickup,
-                        pose_sensor=resolved.sensor, duration=resolved.scenario.duration)
+                        pose_sensor=resolved.sensor, duration=resolved.scenario.duration, command_ages=command_ages)

@@ -629,10 +629,11 @@ def test_measure_interrupted_writes_nothing_and_leaves_no_process(tmp_path):
 # ================================================================ documented
 
 def test_every_option_and_exit_code_of_the_hardware_apps_is_documented():
-    """docs/hardware.md names every option of the three apps and their exit codes."""
-    from drake_anc.cli import controller, lcm_measure, robot
+    """docs/hardware.md names every option of the hardware apps (the answer floor's stand-in too) and their exit codes."""
+    from drake_anc.cli import answer_floor, controller, lcm_measure, robot
     text = (REPO / "docs" / "hardware.md").read_text()
-    for name, module in (("robot", robot), ("controller", controller), ("lcm_measure", lcm_measure)):
+    for name, module in (("robot", robot), ("controller", controller), ("lcm_measure", lcm_measure),
+                         ("answer_floor", answer_floor)):
         for action in module.parser()._actions:
             for flag in action.option_strings:
                 if flag.startswith("--") and flag != "--help":
