@@ -165,15 +165,25 @@ def latched_angles(stamp, t, theta, state, period):
 @jit
 def history_step(t, theta, stamp, state, period):
     """The predictor's update at ``t``: ``theta(t_m)`` of the current sample
-    latched, ``theta(t)`` pushed onto the history (the oldest dropped)."""
+    latched, ``theta(t)`` pushed onto the history (the oldest dropped).  When
+    ``t`` is ``m > 1`` periods after the newest row (samples not run: a
+    controller over LCM that skipped missed statuses), the ``m - 1`` rows
+    between are filled by linear interpolation, so that row ``i`` stays at
+    ``t - i period``."""
     n = theta.size
     start = _LATCHED_THETA + n
+    rows = (state.size - start) // n
     out = np.empty(state.size)
     out[_NEWEST] = t
     out[_LATCHED_STAMP] = stamp
     out[_LATCHED_THETA:start] = latched_angles(stamp, t, theta, state, period)
+    m = min(max(1, int(np.round((t - state[_NEWEST]) / period))), rows)
     out[start:start + n] = theta
-    out[start + n:] = state[start:state.size - n]
+    for i in range(1, m):
+        w = i / m  # of the way back from theta(t) to the old newest row, at t - m period
+        for j in range(n):
+            out[start + i * n + j] = (1.0 - w) * theta[j] + w * state[start + j]
+    out[start + m * n:] = state[start:state.size - m * n]
     return out
 
 

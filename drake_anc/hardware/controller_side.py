@@ -426,6 +426,7 @@ class ControllerNode(ControllerNodeBase):
         states, held while the robot brakes (docs/hardware.md, "While the
         robot brakes"); the checkpoint when due."""
         self.step.advance((k + 1 - self.k_origin) * self.period, hold=status.braking)
+        self.step.prefetch((k + 1 - self.k_origin) * self.period)
         if self.step.discrete:
             if status.braking:
                 self.counts["frozen_updates"] += 1

@@ -22,7 +22,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 import drake_anc.closed_loop as closed_loop
 from drake_anc.controller.estimator import KinematicParameterEstimator
 from drake_anc.controller.pose_prediction import (ANCHOR_SIZE, CONTINUOUS_HISTORY_PERIOD, OFFSET_BOUND,
-                                                  PosePredictor, SensorModel, with_offset)
+                                                  PosePredictor, SensorModel, history_step, with_offset)
 from drake_anc.controller.rbf import network_from_config
 from drake_anc.controller.torque_controller import AdaptiveNeuralTorqueController
 from drake_anc.controller.trajectory import TaskSpaceTrajectory
@@ -421,7 +421,8 @@ def test_closed_loop_on_a_stand_in_station(monkeypatch):
     resolved = resolve(load_scenario(data=SCENARIO))
     bare = dataclasses.replace(resolved, sensor=None)
 
-    def stand_in_station(resolved, meshcat=None):
+    def stand_in_station(resolved, meshcat=None, command_ages=None):
+        assert command_ages is None  # (no recorded delays to replay here)
         c = resolved.sensor.config
         return StandInStation(make_station(bare), StandInPoseSensor(
             resolved.robot.true_chain(), resolved.robot.initial_positions, c.rate_hz, c.latency,
@@ -683,3 +684,27 @@ def test_filter_time_zero_is_the_predictor_without_a_filter(arm):
         predictor = closed_loop.build_closed_loop(resolved).subsystem("torque_controller").predictor
         assert predictor.sensor.filter_time == expected and predictor.sensor.filtered == (expected > 0)
         assert predictor.CreateDefaultContext().num_discrete_state_groups() == 1 + (expected > 0)
+
+
+def test_a_gap_of_samples_is_filled_so_each_history_row_stays_on_its_time():
+    """``history_step`` at ``t`` three periods after the newest row (two
+    samples not run: a controller over LCM that skipped them) gives the
+    rows of three single steps with the angles interpolated between: row
+    ``i`` stays at ``t - i h``; one period after it, the single step (the
+    in-diagram case) is the shift by one row, exactly."""
+    n, rows, h = 3, 8, 1e-3
+    rng = np.random.default_rng(4)
+    history = rng.normal(size=rows * n)
+    state = np.concatenate([[0.05, -1.0], rng.normal(size=n), history])  # newest at 0.05 s, latched stamp -1
+    start = 2 + n
+    theta = rng.normal(size=n)
+    gap = history_step(0.05 + 3 * h, theta, -1.0, state, h)
+    old = state[start:start + n]
+    steps = state
+    for i in (1, 2, 3):
+        steps = history_step(0.05 + i * h, old + i / 3 * (theta - old), -1.0, steps, h)
+    np.testing.assert_allclose(gap[start:], steps[start:], rtol=0, atol=1e-12)
+    assert gap[0] == pytest.approx(0.05 + 3 * h)
+    one = history_step(0.05 + h, theta, -1.0, state, h)
+    np.testing.assert_array_equal(one[start:start + n], theta)
+    np.testing.assert_array_equal(one[start + n:], state[start:state.size - n])
