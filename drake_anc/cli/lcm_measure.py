@@ -12,6 +12,7 @@ import datetime
 import functools
 import json
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -75,6 +76,9 @@ def parser() -> ArgumentParser:
                    help=f"--driver franka: seconds of the arm and the motion capture with a stand-in controller "
                    f"that only holds the joints, before the loop: the share of ticks this machine answers in time "
                    f"whatever the controller costs (default {DEFAULT_ANSWER_FLOOR:g}; 0: skip)")
+    p.add_argument("--baseline-checkout", type=Path, default=None, metavar="DIR",
+                   help="another checkout of this project (e.g. git worktree add DIR <commit>): the same loop runs "
+                   "first with its controller, and the report gives the CPU per update of both and their ratio")
     p.add_argument("--out", type=Path, default=None,
                    help="the result folder (default runs/lcm_measure-<rate>hz-<date>-<time>)")
     p.add_argument("--force", action="store_true", help="replace an earlier result, an empty folder or a file at "
@@ -150,6 +154,8 @@ def _main(argv) -> int:
                        "its controller: no tick goes unanswered)")
     if args.answer_floor_seconds is None:
         args.answer_floor_seconds = DEFAULT_ANSWER_FLOOR if args.driver == "franka" else 0.0
+    if args.baseline_checkout is not None:
+        args.baseline_checkout = baseline_checkout(args.baseline_checkout)
     if args.out is None:
         args.out = default_run_folder(default_root(), f"lcm_measure-{args.rate:g}hz", started)
     out = check_destination(args.out, args.force)
@@ -233,6 +239,10 @@ def measure_into(folder: Path, args, scenario, robot, robot_args, controller_arg
     else:
         report["floor_skipped"] = "skipped (--floor-seconds 0)"
     report["driver"] = args.driver
+    if args.baseline_checkout is not None:
+        report["baseline"] = baseline_loop(folder / "baseline", args, robot_args, controller_args, children, twin)
+        if report["baseline"].get("failed"):
+            problems.append(f"baseline: {report['baseline']['failed']}")
     if twin is not None and args.answer_floor_seconds > 0:
         report["answer_floor"] = answer_floor(folder / "answer_floor", scenario, args.answer_floor_seconds,
                                               robot_args, children)
@@ -285,6 +295,66 @@ def measure_into(folder: Path, args, scenario, robot, robot_args, controller_arg
     atomic_write_text(folder / "report.md", markdown(json_safe(report)))
     atomic_write_text(folder / "report.json", json.dumps(json_safe(report), indent=1) + "\n")
     return code, failed
+
+
+def baseline_checkout(path: Path) -> Path:
+    """``--baseline-checkout``: a folder holding another checkout of this
+    project (its ``drake_anc/cli/controller.py``), resolved; else :class:`BadInput`."""
+    path = path.expanduser().resolve()
+    if not (path / "drake_anc" / "cli" / "controller.py").is_file():
+        raise BadInput(f"--baseline-checkout {path}: not a checkout of this project (no drake_anc/cli/controller.py "
+                       f"in it)")
+    return path
+
+
+def baseline_program(checkout: Path) -> list:
+    """The controller app of another checkout, imported from it first."""
+    code = (f"import sys; sys.path.insert(0, {str(checkout)!r}); from drake_anc.cli.controller import main; "
+            f"sys.exit(main())")
+    return [sys.executable, "-c", code]
+
+
+def baseline_loop(folder: Path, args, robot_args, controller_args, children, twin) -> dict:
+    """The loop with the controller of ``args.baseline_checkout`` (this
+    checkout's arm), into ``folder``: its timing (:func:`analyse`) and, under
+    ``--driver franka``, the driver's answered share; ``failed`` (one line)
+    when it did not end as a run should.  The baseline reads the scenario as
+    the user gave it (``--scenario``, or its own built-in one), with the
+    same ``--rate``."""
+    folder.mkdir()
+    programs = {"robot": PROGRAMS["robot"], "controller": baseline_program(args.baseline_checkout)}
+    mine = folder.parent / "scenario.yaml"
+    theirs = ["--scenario", args.scenario] if args.scenario else []
+    if twin is None:
+        sides = run_sides(programs, mine, args.rate, args.duration, folder, robot_args, controller_args,
+                          children=children, controller_scenario=theirs)
+        code, failed = side_failure(sides)
+    else:
+        sides = run_franka_sides(programs, mine, args.duration, folder, robot_args, controller_args,
+                                 children=children, controller_scenario=theirs)
+        code, failed = franka_side_failure(sides)
+    out = {"checkout": str(args.baseline_checkout), "git_commit": git_commit(args.baseline_checkout),
+           "driver": args.driver}
+    robot_npz, controller_npz = folder / "robot.npz", folder / "controller.npz"
+    if robot_npz.exists() and controller_npz.exists():
+        out["timing"] = analyse(robot_npz, controller_npz, 1.0 / args.rate)[0]
+        out["timing"].pop("robot", None)
+        out["timing"].pop("controller", None)
+        if twin is not None:
+            out["answered_share"] = franka_figures(robot_npz)["answered_share"]
+    if failed is not None:
+        out["failed"] = one_line(failed)
+    return out
+
+
+def git_commit(path: Path):
+    """The commit checked out at ``path`` (None without git or a repository)."""
+    try:
+        done = subprocess.run(["git", "-C", str(path), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return (done.stdout.strip() or None) if done.returncode == 0 else None
 
 
 def answer_floor(folder: Path, scenario, seconds: float, robot_args, children) -> dict:

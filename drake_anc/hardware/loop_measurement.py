@@ -200,7 +200,7 @@ def stop_processes(processes, grace=10.0):
 
 
 def run_sides(programs, scenario_file, rate, duration, folder: Path, robot_args=(), controller_args=(), env=None,
-              children=None, port=None) -> dict:
+              children=None, port=None, controller_scenario=None) -> dict:
     """Starts both sides, waits for both, and says how each ended:
     ``{"url", "robot": {"exit_code", "last_line", "stopped"}, "controller": {...}}``.
 
@@ -210,9 +210,13 @@ def run_sides(programs, scenario_file, rate, duration, folder: Path, robot_args=
     gets the robot stopped (SIGTERM: it stops cleanly and keeps its
     telemetry); a controller still running well after the robot has finished
     is stopped likewise (``stopped``).  ``children`` (a list) is given every
-    process started."""
+    process started.  ``controller_scenario``: the controller's ``--scenario``
+    arguments when they differ from the robot's (``[]``: its built-in one;
+    a baseline checkout reads the scenario as the user gave it)."""
     url = private_url(port)
-    common = ["--scenario", str(scenario_file), "--lcm-url", url, "--channel-prefix", f"MEASURE{os.getpid()}"]
+    prefix = ["--lcm-url", url, "--channel-prefix", f"MEASURE{os.getpid()}"]
+    common = ["--scenario", str(scenario_file), *prefix]
+    controller_common = common if controller_scenario is None else [*controller_scenario, *prefix]
     robot_npz, controller_npz = folder / "robot.npz", folder / "controller.npz"
     started = [] if children is None else children
     env = child_env(env)
@@ -226,8 +230,8 @@ def run_sides(programs, scenario_file, rate, duration, folder: Path, robot_args=
     robot = start("robot", common + ["--rate", repr(rate), "--duration", repr(duration), "--telemetry",
                                           str(robot_npz), *robot_args])
     # --rate: a continuous-time controller is sampled at it; the fixed-rate one's sample_rate_hz is it.
-    controller = start("controller", common + ["--rate", repr(rate), "--idle-exit", "1", "--telemetry",
-                                               str(controller_npz), *controller_args])
+    controller = start("controller", controller_common + ["--rate", repr(rate), "--idle-exit", "1", "--telemetry",
+                                                          str(controller_npz), *controller_args])
     stopped = {"robot": False, "controller": False}
     robot_done_at = None
     deadline = time.monotonic() + duration * 3 + 240
@@ -282,7 +286,7 @@ def _wait_for_line(path: Path, text: str, process, timeout: float) -> bool:
 
 
 def run_franka_sides(programs, scenario_file, duration, folder: Path, robot_args=(), controller_args=(), env=None,
-                     children=None, port=None, ready_timeout=180.0) -> dict:
+                     children=None, port=None, ready_timeout=180.0, controller_scenario=None) -> dict:
     """The three processes of drake-franka-driver's bench (docs/hardware.md,
     "Three terminals"): the controller (``--driver franka``) first, until it
     says it is ready (its diagram built and warmed up), then the motion
@@ -300,9 +304,12 @@ def run_franka_sides(programs, scenario_file, duration, folder: Path, robot_args
         children: a list given every process started.
         port: the LCM port (default: a random one).
         ready_timeout: s to wait for the controller's "ready" line.
+        controller_scenario: as for :func:`run_sides`.
     """
     url = private_url(port)
-    common = ["--scenario", str(scenario_file), "--lcm-url", url, "--channel-prefix", f"MEASURE{os.getpid()}"]
+    prefix = ["--lcm-url", url, "--channel-prefix", f"MEASURE{os.getpid()}"]
+    common = ["--scenario", str(scenario_file), *prefix]
+    controller_common = common if controller_scenario is None else [*controller_scenario, *prefix]
     started = [] if children is None else children
     env = child_env(env)
 
@@ -314,8 +321,9 @@ def run_franka_sides(programs, scenario_file, duration, folder: Path, robot_args
 
     controller = mocap = robot = None
     try:
-        controller = start("controller", [*programs["controller"], *common, "--driver", "franka", "--idle-exit",
-                                          "1", "--telemetry", str(folder / "controller.npz"), *controller_args])
+        controller = start("controller", [*programs["controller"], *controller_common, "--driver", "franka",
+                                          "--idle-exit", "1", "--telemetry", str(folder / "controller.npz"),
+                                          *controller_args])
         ready = _wait_for_line(folder / "controller.out", "controller: ready", controller, ready_timeout)
         mocap = start("mocap", [*MOCAP_PROGRAM, *common]) if ready else None
         robot = (start("robot", [*programs["robot"], *common, "--driver", "franka", "--duration", repr(duration),
@@ -548,8 +556,27 @@ def markdown(report) -> str:
         lines.append(f"| {name} | {'' if value is None else value} |")
     if report.get("franka"):
         lines += _franka_markdown(report["franka"], report.get("answer_floor"))
+    if report.get("baseline"):
+        lines += _baseline_markdown(report["baseline"], t)
+    lines += _tracking_markdown(report)
+    m = report.get("machine") or {}
+    lines += ["", "## Machine", "", "| | |", "|---|---|",
+              f"| CPUs | {m.get('cpu_count')} ({m.get('cpus_usable')} usable) |",
+              f"| CPU model | {m.get('cpu_model')} |",
+              f"| load average (1, 5, 15 min) at the start | {report.get('load_average_start')} |",
+              f"| load average at the end of the loop | {report.get('load_average_end')} |",
+              f"| Python | {m.get('python')} |", f"| Drake | {m.get('drake')} |",
+              f"| platform | {m.get('platform')} |",
+              f"| git commit | {(report.get('versions') or {}).get('git_commit')} |"]
+    if report.get("reporting_errors"):
+        lines += ["", "Reporting errors: " + "; ".join(report["reporting_errors"])]
+    return "\n".join(lines) + "\n"
+
+
+def _tracking_markdown(report) -> list:
+    """The tracking against the in-diagram run (and the delays it replayed) as a table."""
     tr = report.get("tracking")
-    lines += ["", "## Tracking against the in-diagram run", ""]
+    lines = ["", "## Tracking against the in-diagram run", ""]
     if tr:
         window = ("the whole run (it ends before the transient)" if tr.get("whole_run")
                   else f"t >= {tr['transient']:g} s")
@@ -567,18 +594,7 @@ def markdown(report) -> str:
                       f"{rp['max_age']} ticks); {rp['damping_ticks']} ticks the driver damped, replayed as a hold."]
     else:
         lines.append(report.get("tracking_skipped") or "not compared")
-    m = report.get("machine") or {}
-    lines += ["", "## Machine", "", "| | |", "|---|---|",
-              f"| CPUs | {m.get('cpu_count')} ({m.get('cpus_usable')} usable) |",
-              f"| CPU model | {m.get('cpu_model')} |",
-              f"| load average (1, 5, 15 min) at the start | {report.get('load_average_start')} |",
-              f"| load average at the end of the loop | {report.get('load_average_end')} |",
-              f"| Python | {m.get('python')} |", f"| Drake | {m.get('drake')} |",
-              f"| platform | {m.get('platform')} |",
-              f"| git commit | {(report.get('versions') or {}).get('git_commit')} |"]
-    if report.get("reporting_errors"):
-        lines += ["", "Reporting errors: " + "; ".join(report["reporting_errors"])]
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def _franka_markdown(f, floor_run=None) -> list:
@@ -605,6 +621,29 @@ def _franka_markdown(f, floor_run=None) -> list:
         rows.append((f"**answer floor**: the same arm and motion capture for {floor_run['seconds']:g} s, the "
                      f"controller a stand-in that only holds the joints", what))
     return ["", "## The Franka driver", "", "| figure | value |", "|---|---|"] + [f"| {a} | {b} |" for a, b in rows]
+
+
+def _baseline_markdown(b, timing) -> list:
+    """The baseline checkout's loop against this one's (``lcm_measure --baseline-checkout``)."""
+    lines = ["", "## Against the baseline checkout", "",
+             f"The same loop first with the controller of `{b['checkout']}` (git commit {b.get('git_commit')}); "
+             f"the arm{' and the motion capture' if b.get('driver') == 'franka' else ''} of this checkout both times."]
+    if b.get("failed"):
+        return lines + ["", f"The baseline's loop failed: {b['failed']}"]
+    bt = b.get("timing") or {}
+    lines += ["", "| figure (us, p50 / p99) | baseline | this checkout | ratio of the medians |", "|---|---|---|---|"]
+    for name, key in (("controller CPU per update", "controller_cpu_per_update"),
+                      ("controller compute (receive -> send)", "controller_compute"),
+                      ("status publish -> command sent", "latency_publish_to_command_sent")):
+        a, c = bt.get(key) or {}, (timing or {}).get(key) or {}
+        if not a or not c:
+            continue
+        ratio = c["p50"] / a["p50"] if a.get("p50") else None
+        lines.append(f"| {name} | {a['p50'] * 1e6:.0f} / {a['p99'] * 1e6:.0f} | {c['p50'] * 1e6:.0f} / "
+                     f"{c['p99'] * 1e6:.0f} | {'' if ratio is None else f'{ratio:.2f}'} |")
+    if b.get("answered_share") is not None:
+        lines.append(f"| ticks answering the previous status (franka) | {100 * b['answered_share']:.1f} % | | |")
+    return lines
 
 
 def _ratio_note(r):

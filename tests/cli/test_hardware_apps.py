@@ -139,6 +139,8 @@ BAD = [
     ("lcm_measure", ["--floor-busy-seconds", "x"], ["--floor-busy-seconds"]),
     ("lcm_measure", ["--answer-floor-seconds", "-1"], ["--answer-floor-seconds"]),
     ("lcm_measure", ["--answer-floor-seconds", "5"], ["--answer-floor-seconds", "--driver franka"]),
+    ("lcm_measure", ["--baseline-checkout", "FOLDER"], ["--baseline-checkout", "not a checkout of this project"]),
+    ("lcm_measure", ["--baseline-checkout", "MISSING"], ["--baseline-checkout", "not a checkout of this project"]),
     ("lcm_measure", ["--rt-priority", "100"], ["--rt-priority"]),
     ("lcm_measure", ["--out", "PROC"], ["--out", "/proc"]),
     ("lcm_measure", ["--out", "UNDER_FILE"], ["--out", "is a file"]),
@@ -565,6 +567,35 @@ def test_measure_writes_its_report_with_the_floor_and_refuses_to_overwrite_it(tm
     assert proc.returncode == EXIT_BAD_INPUT
     assert_one_line(proc.stderr, "--out", "already exists", "--force")
     assert tree(tmp_path) == before
+
+
+@pytest.mark.slow
+def test_measure_against_a_baseline_checkout_runs_its_controller_first_and_gives_the_ratio(tmp_path):
+    """About 15 s: the baseline is a copy of this checkout's package (so
+    that its controller, imported from the copy first, is seen to run from
+    it: a marker module there); 1 s of loop at 500 Hz each."""
+    import shutil
+    base = tmp_path / "base"
+    shutil.copytree(REPO / "drake_anc", base / "drake_anc", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(REPO / "models", base / "models")
+    (base / "drake_anc" / "cli" / "controller.py").write_text(
+        (REPO / "drake_anc" / "cli" / "controller.py").read_text()
+        + "\nprint('controller: from the baseline', __file__, file=sys.stderr)\n")
+    out = tmp_path / "measured"
+    proc = run_subprocess("lcm_measure", "--rate", "500", "--duration", "1", "--floor-seconds", "0",
+                          "--no-tracking", "--baseline-checkout", base, "--out", out, timeout=300)
+    assert proc.returncode == EXIT_OK, proc.stderr
+    report = json.loads((out / "report.json").read_text())
+    b = report["baseline"]
+    assert b["checkout"] == str(base.resolve()) and "failed" not in b, b
+    assert b["timing"]["robot_updates"] == 500 and b["timing"]["controller_cpu_per_update"]["count"] > 400
+    assert str(base / "drake_anc" / "cli" / "controller.py") in (out / "baseline" / "controller.log").read_text()
+    assert "from the baseline" not in (out / "controller.log").read_text()  # the loop's own is this checkout's
+    md = (out / "report.md").read_text()
+    assert "## Against the baseline checkout" in md and "| controller CPU per update |" in md
+    cpu = [line for line in md.splitlines() if line.startswith("| controller CPU per update |") and "/" in line][-1]
+    mine, theirs = report["timing"]["controller_cpu_per_update"]["p50"], b["timing"]["controller_cpu_per_update"]["p50"]
+    assert cpu.endswith(f"| {mine / theirs:.2f} |")
 
 
 @pytest.mark.slow
