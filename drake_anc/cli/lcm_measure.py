@@ -23,9 +23,9 @@ from ..hardware import floor
 from ..hardware.controller_side import fixed_rate_scenario
 from ..hardware.errors import SetupError
 from ..hardware.franka_controller import franka_controller_scenario, with_command_delay
-from ..hardware.loop_measurement import (analyse, child_env, franka_figures, franka_tracking, load_average, machine,
-                                         markdown, plot, private_url, ratios, run_franka_sides, run_sides,
-                                         stop_processes, tracking)
+from ..hardware.loop_measurement import (analyse, budget_check, child_env, franka_figures, franka_tracking,
+                                         load_average, machine, markdown, plot, private_url, ratios,
+                                         run_franka_sides, run_sides, stop_processes, tracking)
 from ..hardware.messages import status_size
 from ..outputs.files import (HeldInterrupt, OutputFolder, atomic_write_text, check_destination, default_root,
                              default_run_folder, json_safe, provenance)
@@ -36,7 +36,7 @@ from . import robot as robot_app
 from .common import (EXIT_DIVERGED, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_NO_PEER, EXIT_OK, ArgumentParser, BadInput,
                      Interrupted, nonnegative_seconds, one_line, positive_rate, positive_seconds, report_attempt,
                      run_app)
-from .hardware import EXIT_PEER_LOST, apply_rt_priority, rt_priority, whole_number
+from .hardware import EXIT_PEER_LOST, apply_rt_priority, nonnegative_int, rt_priority, whole_number
 
 #: The options of the two sides that this app sets itself.
 ROBOT_OWNED = ("--scenario", "--lcm-url", "--channel-prefix", "--rate", "--duration", "--telemetry", "--driver")
@@ -76,6 +76,10 @@ def parser() -> ArgumentParser:
                    help=f"--driver franka: seconds of the arm and the motion capture with a stand-in controller "
                    f"that only holds the joints, before the loop: the share of ticks this machine answers in time "
                    f"whatever the controller costs (default {DEFAULT_ANSWER_FLOOR:g}; 0: skip)")
+    p.add_argument("--budget-check", type=nonnegative_int, default=None, metavar="TICKS",
+                   help="--driver franka: after the loop, its recorded delays replayed in the twin of the controller "
+                   "designed for TICKS ticks of delay as well: would it have held, and how it tracks (default: the "
+                   "run's --delay-budget + 1; 0: skip; skipped with --no-tracking)")
     p.add_argument("--baseline-checkout", type=Path, default=None, metavar="DIR",
                    help="another checkout of this project (e.g. git worktree add DIR <commit>): the same loop runs "
                    "first with its controller, and the report gives the CPU per update of both and their ratio")
@@ -132,6 +136,9 @@ def _main(argv) -> int:
     # Every check before anything runs (nothing written on exit 2).
     robot_args = side_args(args.robot_arg, "robot", ROBOT_OWNED)
     controller_args = side_args(args.controller_arg, "controller", CONTROLLER_OWNED)
+    budget = delay_budget(controller_args)
+    asked_check = args.budget_check is not None
+    args.budget_check = checked_budget_check(args, budget)
     check_rt_priority(args.rt_priority)
     s = load_scenario(args.scenario)
     # The fixed-rate controller at the requested rate, as the controller side
@@ -148,7 +155,8 @@ def _main(argv) -> int:
         robot = resolve(s).robot
     except ScenarioError as e:
         raise ScenarioError(f"--duration/--rate: {e}") from None
-    twin = franka_twin(s, args.rate, delay_budget(controller_args)) if args.driver == "franka" else None
+    twin = franka_twin(s, args.rate, budget) if args.driver == "franka" else None
+    args.budget_twin, args.budget_check_skipped = budget_twin(s, args, asked_check)
     if args.driver != "franka" and args.answer_floor_seconds:
         raise BadInput("--answer-floor-seconds is an option of --driver franka (this package's robot side waits for "
                        "its controller: no tick goes unanswered)")
@@ -199,6 +207,41 @@ def delay_budget(controller_args) -> int:
             except argparse.ArgumentTypeError as e:
                 raise BadInput(f"--controller-arg --delay-budget: {e}") from None
     return 1
+
+
+def checked_budget_check(args, budget: int) -> int:
+    """``--budget-check``, resolved: the run's budget + 1 by default under
+    ``--driver franka`` (0 under the other protocol, and with
+    ``--no-tracking``); a value given elsewhere, or the run's own budget,
+    is :class:`BadInput`."""
+    if args.driver != "franka":
+        if args.budget_check:
+            raise BadInput("--budget-check is an option of --driver franka (this package's robot side waits for its "
+                           "controller: there are no late answers to replay)")
+        return 0
+    if args.budget_check is None:
+        return 0 if args.no_tracking else budget + 1
+    if args.budget_check and args.no_tracking:
+        raise BadInput(f"--budget-check {args.budget_check}: the check replays the run in the twin after the loop, "
+                       f"which --no-tracking skips; drop one")
+    if args.budget_check == budget:
+        raise BadInput(f"--budget-check {budget}: the run's own --delay-budget (its twin is the tracking's); give "
+                       f"another, or 0 to skip")
+    return args.budget_check
+
+
+def budget_twin(scenario, args, asked: bool):
+    """``(twin, why_skipped)``: the twin of ``--budget-check``'s budget
+    (:func:`franka_twin`); a budget the scenario refuses is :class:`BadInput`
+    when asked for, and the check skipped (said why) when it is the default."""
+    if not args.budget_check:
+        return None, None
+    try:
+        return franka_twin(scenario, args.rate, args.budget_check), None
+    except BadInput as e:
+        if asked:
+            raise BadInput(f"--budget-check {args.budget_check}: {e}") from None
+        return None, f"skipped: the default budget ({args.budget_check} ticks) is refused: {one_line(e)}"
 
 
 def franka_twin(scenario, rate, budget: int = 1):
@@ -289,12 +332,26 @@ def measure_into(folder: Path, args, scenario, robot, robot_args, controller_arg
             report["tracking"], traces = result
     else:
         report["tracking_skipped"] = "not compared: no robot telemetry"
+    if twin is not None:
+        add_budget_check(report, args, delay_budget(controller_args), robot_npz, attempt)
     report["ratio_to_floor_p99"] = ratios(report)
     attempt("timing.png", lambda: plot(folder / "timing.png", series, traces, report, floor.floor_series(folder)))
     report["reporting_errors"] = problems
     atomic_write_text(folder / "report.md", markdown(json_safe(report)))
     atomic_write_text(folder / "report.json", json.dumps(json_safe(report), indent=1) + "\n")
     return code, failed
+
+
+def add_budget_check(report, args, budget: int, robot_npz, attempt) -> None:
+    """``--driver franka``: the run's delay budget, and the budget check
+    (:func:`~drake_anc.hardware.loop_measurement.budget_check`) when the
+    tracking ran, into ``report`` (or why it was skipped)."""
+    report["delay_budget"] = budget
+    if args.budget_check_skipped:
+        report["budget_check_skipped"] = args.budget_check_skipped
+    if args.budget_twin is not None and report.get("tracking"):
+        report["budget_check"] = attempt("budget check", lambda: budget_check(
+            robot_npz, args.budget_twin, args.budget_check, args.transient))
 
 
 def baseline_checkout(path: Path) -> Path:

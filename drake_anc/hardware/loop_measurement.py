@@ -22,6 +22,7 @@ import warnings
 from dataclasses import replace
 from importlib import metadata
 from pathlib import Path
+from typing import Optional
 
 import matplotlib
 
@@ -399,20 +400,15 @@ def franka_tracking(robot_npz, resolved, transient, replay: bool = True):
     answered; the protocol's tick and every late or held answer), their
     distribution in ``replayed``; otherwise it has the drive's tick alone."""
     r = _load(robot_npz)
-    status, applied = r["status"], r["applied"]
-    if not len(applied):
+    if not len(r["applied"]):
         return None, None
-    first = np.flatnonzero(status[:, 0] == applied[0, 0])
-    k0 = int(first[0]) if len(first) else 0
+    k0, ages, damping = _recorded_delays(r)
     t0 = k0 * 1e-3  # status i is tick i, at drake-franka-driver's 1 kHz
     extra = {"origin_s": t0}
-    ages = None
     if replay:
-        updates = r["updates"]
-        ages, damping = recorded_ages(status[:, 0], updates[:, 4], updates[:, 3] > 0)
-        ages, damping = ages[k0:], damping[k0:]
         extra["replayed"] = replayed_figures(ages, damping)
-    ref = simulate(_pickup_on_the_arms_clock(resolved, t0), command_ages=ages)
+    ref = simulate(_pickup_on_the_arms_clock(resolved, t0), command_ages=ages if replay else None)
+    extra["twin"] = twin_figures(ref, transient)
     t_ref = ref.logs["t"]
     t = r["log_t"] - t0
     keep = (t >= 0.0) & (t <= t_ref[-1])
@@ -425,6 +421,55 @@ def franka_tracking(robot_npz, resolved, transient, replay: bool = True):
         return np.column_stack([np.interp(t, t_ref, x[:, i]) for i in range(3)])
     p_ref, pd = at(scored_position(ref.logs)), at(ref.logs["pd"])
     return compare_tracking(t, p, p_ref, pd, transient, ref.diverged, **extra)
+
+
+def _recorded_delays(r):
+    """``(k0, ages, damping)`` of a Franka run's telemetry ``r``: the tick of
+    the first status answered and, from it on, the recorded delays
+    (:func:`~drake_anc.station.command_replay.recorded_ages`)."""
+    status, applied, updates = r["status"], r["applied"], r["updates"]
+    first = np.flatnonzero(status[:, 0] == applied[0, 0])
+    k0 = int(first[0]) if len(first) else 0
+    ages, damping = recorded_ages(status[:, 0], updates[:, 4], updates[:, 3] > 0)
+    return k0, ages[k0:], damping[k0:]
+
+
+def twin_figures(ref, transient) -> dict:
+    """The twin's own run: whether it diverged (and how), its ``|pd - p|``
+    (m, the scored position against the reference) after ``transient`` (over
+    the whole run when it ends before), and its fastest joint against the
+    model's velocity limit (``peak_speed_share``, on the log's samples: a
+    velocity reflex of the driver at 1 or more, a peak between samples
+    unseen)."""
+    t = ref.logs["t"]
+    ep = np.linalg.norm(ref.logs["pd"] - scored_position(ref.logs), axis=1)
+    after = t >= transient
+    if not np.any(after):
+        after = np.ones_like(t, dtype=bool)
+    robot = ref.resolved.robot
+    limits = robot.make_plant().GetVelocityUpperLimits()
+    v = np.abs(ref.logs["plant_state"][:, robot.n:])
+    share = v / np.where(np.isfinite(limits) & (limits > 0), limits, np.inf)
+    joint = int(np.argmax(share.max(axis=0))) if len(t) else 0
+    some = bool(len(ep))
+    return {"diverged": bool(ref.diverged), "divergence": ref.divergence.message if ref.diverged else None,
+            "ran_s": float(t[-1]) if len(t) else 0.0,
+            "max_tracking_error": float(ep[after].max()) if some else None,
+            "rms_tracking_error": float(np.sqrt(np.mean(ep[after] ** 2))) if some else None,
+            "peak_speed_share": float(share.max()) if some else None, "peak_speed_joint": joint + 1}
+
+
+def budget_check(robot_npz, resolved, budget: int, transient) -> Optional[dict]:
+    """The run's recorded delays replayed in the twin ``resolved``, the
+    controller designed for another delay budget (``budget`` ticks): would
+    it have held, and how it tracks (:func:`twin_figures`); None when the
+    arm applied no command."""
+    r = _load(robot_npz)
+    if not len(r["applied"]):
+        return None
+    k0, ages, _ = _recorded_delays(r)
+    ref = simulate(_pickup_on_the_arms_clock(resolved, k0 * 1e-3), command_ages=ages)
+    return {"delay_budget": int(budget), **twin_figures(ref, transient)}
 
 
 def replayed_figures(ages, damping) -> dict:
@@ -559,6 +604,7 @@ def markdown(report) -> str:
     if report.get("baseline"):
         lines += _baseline_markdown(report["baseline"], t)
     lines += _tracking_markdown(report)
+    lines += _budget_markdown(report)
     m = report.get("machine") or {}
     lines += ["", "## Machine", "", "| | |", "|---|---|",
               f"| CPUs | {m.get('cpu_count')} ({m.get('cpus_usable')} usable) |",
@@ -595,6 +641,39 @@ def _tracking_markdown(report) -> list:
     else:
         lines.append(report.get("tracking_skipped") or "not compared")
     return lines
+
+
+def _budget_markdown(report) -> list:
+    """The run's delays in the twin at its own delay budget and at
+    ``--budget-check``'s: whether each held, and how it tracked."""
+    check = report.get("budget_check")
+    own = (report.get("tracking") or {}).get("twin")
+    if not check or not own:
+        skipped = report.get("budget_check_skipped")
+        return ["", "## The same delays, another delay budget", "", skipped] if skipped else []
+    lines = ["", "## The same delays, another delay budget", "",
+             "The driver's recorded delays replayed in the twin of the controller designed for each budget "
+             f"(`|pd - p|` after {report['tracking']['transient']:g} s, over the whole run where it ends before; "
+             "the fastest joint on the log's samples, 100 % or more a velocity reflex of the driver):", "",
+             "| delay budget (ticks) | the twin | max abs(pd - p) (m) | rms (m) | fastest joint, share of its limit |",
+             "|---|---|---|---|---|"]
+    for name, f in ((f"{report.get('delay_budget', '')} (the run's)", own), (str(check["delay_budget"]), check)):
+        held = f"diverged: {_cell(f['divergence'])}" if f["diverged"] else f"held its {f['ran_s']:g} s"
+        speed = ("" if f.get("peak_speed_share") is None else
+                 f"joint {f['peak_speed_joint']}: {100 * f['peak_speed_share']:.0f} %"
+                 + (" (a velocity reflex)" if f["peak_speed_share"] >= 1.0 else ""))
+        lines.append(f"| {name} | {held} | {_m(f['max_tracking_error'])} | {_m(f['rms_tracking_error'])} | "
+                     f"{speed} |")
+    return lines
+
+
+def _m(v) -> str:
+    return "" if v is None else f"{v:.3g}"
+
+
+def _cell(text) -> str:
+    """``text`` as one markdown table cell (its pipes escaped)."""
+    return str(text).replace("|", "\\|")
 
 
 def _franka_markdown(f, floor_run=None) -> list:

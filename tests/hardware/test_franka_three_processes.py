@@ -108,6 +108,10 @@ def test_lcm_measure_runs_the_three_processes_under_the_franka_protocol(tmp_path
     if proc.returncode == EXIT_OK:
         assert report["failed"] is None and franka["control_ended"] is None and franka["ticks"] == 2000
         assert report["tracking"]["compared_samples"] > 100
+    if report.get("tracking"):  # the budget check: the same delays in the twin of the next budget
+        check = report["budget_check"]
+        assert report["delay_budget"] == 1 and check["delay_budget"] == 2 and check["ran_s"] > 0, check
+        assert "## The same delays, another delay budget" in (out / "report.md").read_text()
     elif franka["control_ended"]:  # a reflex of the arm's state: said, the folder kept
         assert proc.returncode == 1 and franka["control_ended"]["reflex"], proc.stderr
         assert "the control loop ended" in report["failed"]
