@@ -22,6 +22,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from .. import scenario as sc
 from ..closed_loop import add_controller
+from ..controller.target_filter import TargetFilter
 from ..controller.trajectory import TaskSpaceTrajectory
 from ..resolution import ResolvedScenario, resolve, sampling_rule
 from ..station import make_station
@@ -33,6 +34,7 @@ from .relatch import RelatchedReference
 from .start_checks import (StatusSpacing, check_first_status, check_fresh_start, check_resume, off_grid_message,
                            transform_to_pose)
 from .status_pairing import StatusPairing
+from .target_stream import TargetSubscriber
 from .telemetry import ControllerTelemetry
 
 
@@ -98,8 +100,9 @@ def build_controller_diagram(resolved: ResolvedScenario, relatch: Optional[float
             the arm's pose.
     Returns:
         The Diagram, with the inputs ``joint_state``, ``measured_pose`` (and,
-        with ``robot.sensor``, ``pose_stamp``) and the outputs ``command``,
-        ``reference`` exported.
+        with ``robot.sensor``, ``pose_stamp``; with a ``!Streamed``
+        trajectory, ``target``: the :class:`~drake_anc.controller.target_filter.TargetFilter`'s)
+        and the outputs ``command``, ``reference`` exported.
     """
     builder = DiagramBuilder()
     proxy = builder.AddNamedSystem("station", make_station(resolved, hardware=True))
@@ -108,6 +111,8 @@ def build_controller_diagram(resolved: ResolvedScenario, relatch: Optional[float
         "trajectory", TaskSpaceTrajectory.from_path(resolved.path, resolved.X_WE_start if relative else None))
     if relative:
         builder.Connect(proxy.GetOutputPort("measured_pose"), trajectory.GetInputPort("measured_pose"))
+    if isinstance(trajectory, TargetFilter):  # a streamed trajectory: its targets come over LCM
+        builder.ExportInput(trajectory.GetInputPort("target"), "target")
     if relatch is not None:
         moved = builder.AddNamedSystem("relatched_reference", RelatchedReference(relatch))
         builder.Connect(trajectory.GetOutputPort("reference"), moved.GetInputPort("path_reference"))
@@ -181,6 +186,7 @@ class ControllerNodeBase:
         self.records = ControllerTelemetry()
         self.checkpoints = CheckpointWriter(cfg.checkpoint, cfg.checkpoint_every, cfg.fsync)
         self.step: Optional[ControllerStep] = None  # built at construction
+        self.targets = None  # a streamed trajectory's TargetSubscriber (built with the step)
         self.k_last = None  # the sample index of the last status answered
         self.k_origin = None  # the sample index of task time 0
         self.last_command = None  # the payload of the last command, republished for a duplicate status
@@ -214,8 +220,12 @@ class ControllerNodeBase:
 
     def _build(self):
         diagram = build_controller_diagram(self.resolved, relatch=self.relatch_reference)
+        #: A streamed trajectory's targets (``<prefix>_TARGET``), or None.
+        self.targets = (TargetSubscriber(self.lcm, self.config.channels.target) if diagram.HasInputPort("target")
+                        else None)
         self.step = ControllerStep(diagram, self.period, self.scenario.simulator, self.robot.initial_positions,
-                                   warm_pose=transform_to_pose(self.resolved.X_WE_start))
+                                   warm_pose=transform_to_pose(self.resolved.X_WE_start),
+                                   targets=None if self.targets is None else self.targets.value)
         if self.resume is not None:
             self.step.restore(self.resume, self.config.checkpoint)
 
@@ -345,6 +355,8 @@ class ControllerNodeBase:
                "robot_ended": self.robot_ended, "robot_lost": self.robot_lost}
         if self.checkpoints.seconds:
             out["checkpoint_write_max"] = float(max(self.checkpoints.seconds))
+        if self.targets is not None:
+            out["targets"] = {"channel": self.targets.channel, **self.targets.counts}
         return out
 
 

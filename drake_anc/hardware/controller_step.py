@@ -12,10 +12,13 @@ from typing import Dict
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
+from ..controller.target_filter import NO_STAMP, target_vector
 from .errors import CheckpointError, SetupError
 
 #: A pose to warm the kernels up with when no start pose is known yet.
 IDENTITY_POSE = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+#: A streamed trajectory's ``target`` input before any target (the generator holds the start).
+NO_TARGET = target_vector(IDENTITY_POSE, NO_STAMP)
 
 
 #: Samples the kernels are warmed up on before the first status
@@ -36,12 +39,16 @@ class ControllerStep:
         initial_positions: joint angles to warm the kernels up at.
         warm_pose: the pose to warm them up with (default
             :data:`IDENTITY_POSE`).
+        targets: for a diagram with a ``target`` input (a ``!Streamed``
+            trajectory), ``() -> [p; q_wxyz; stamp]``, the newest target
+            (``TargetSubscriber.value``), read at each sample; None: the
+            input is left at "no target yet".
 
     Raises:
         SetupError: a controller with both continuous states and periodic
             updates, or one updating at another period than the loop's."""
 
-    def __init__(self, diagram, period: float, simulator_config, initial_positions, warm_pose=None):
+    def __init__(self, diagram, period: float, simulator_config, initial_positions, warm_pose=None, targets=None):
         self.diagram = diagram
         self.period = float(period)
         self._kept_start = None  # on a resume, the trajectory's latched states (restore)
@@ -54,6 +61,10 @@ class ControllerStep:
         self._pose = diagram.GetInputPort("measured_pose").FixValue(context, np.zeros(7))
         self._stamp = (diagram.GetInputPort("pose_stamp").FixValue(context, np.zeros(1))
                        if diagram.HasInputPort("pose_stamp") else None)
+        self._targets = targets
+        self._target = (diagram.GetInputPort("target").FixValue(context, NO_TARGET)
+                        if diagram.HasInputPort("target") else None)
+        self._target_stamp = NO_STAMP
         self._command = diagram.GetOutputPort("command")
         self._reference = diagram.GetOutputPort("reference")
         self.continuous = context.num_continuous_states() > 0
@@ -85,6 +96,8 @@ class ControllerStep:
         diagram.GetInputPort("measured_pose").FixValue(scratch, pose)
         stamp = (diagram.GetInputPort("pose_stamp").FixValue(scratch, np.zeros(1))
                  if diagram.HasInputPort("pose_stamp") else None)
+        if diagram.HasInputPort("target"):  # no target yet: the generator holds the start
+            diagram.GetInputPort("target").FixValue(scratch, NO_TARGET)
         diagram.ExecuteInitializationEvents(scratch)
         discrete = diagram.GetUniquePeriodicDiscreteUpdateAttribute() is not None
         for i in range(WARM_UP_SAMPLES if discrete else 1):
@@ -132,6 +145,11 @@ class ControllerStep:
             if self._stamp is not None:
                 self._stamp.GetMutableData().get_mutable_value().SetFromVector([stamp])
             self._last_pose, self._last_stamp = pose, stamp
+        if self._targets is not None:
+            target = self._targets()
+            if target[-1] != self._target_stamp:  # a new target (10-50 Hz)
+                self._target.GetMutableData().get_mutable_value().SetFromVector(target)
+                self._target_stamp = target[-1]
         if first:
             if self.continuous:
                 self.simulator.Initialize()

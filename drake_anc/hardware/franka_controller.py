@@ -74,15 +74,17 @@ _FP_STATUS = fingerprint(lcmt_panda_status)
 
 @dataclass(frozen=True)
 class FrankaControllerChannels:
-    """The driver's two channels and the motion capture's."""
+    """The driver's two channels, the motion capture's and a streamed trajectory's targets."""
 
     status: str = "PANDA_STATUS"
     command: str = "PANDA_COMMAND"
     mocap: str = "PANDA_MOCAP_POSE"
+    target: str = "PANDA_TARGET"
 
     @classmethod
     def with_prefix(cls, prefix: str) -> "FrankaControllerChannels":
-        return cls(status=f"{prefix}_STATUS", command=f"{prefix}_COMMAND", mocap=f"{prefix}_MOCAP_POSE")
+        return cls(status=f"{prefix}_STATUS", command=f"{prefix}_COMMAND", mocap=f"{prefix}_MOCAP_POSE",
+                   target=f"{prefix}_TARGET")
 
     @property
     def pose(self) -> str:  # the name the shared receive's messages use

@@ -51,11 +51,13 @@ class Channels:
     pose: str = "PANDA_MEASURED_POSE"
     ground_truth: str = "PANDA_GROUND_TRUTH_POSE"
     mocap: str = "PANDA_MOCAP_POSE"
+    target: str = "PANDA_TARGET"  # a !Streamed trajectory's targets (hardware.target_stream)
 
     @classmethod
     def with_prefix(cls, prefix: str) -> "Channels":
         return cls(status=f"{prefix}_STATUS", command=f"{prefix}_COMMAND", pose=f"{prefix}_MEASURED_POSE",
-                   ground_truth=f"{prefix}_GROUND_TRUTH_POSE", mocap=f"{prefix}_MOCAP_POSE")
+                   ground_truth=f"{prefix}_GROUND_TRUTH_POSE", mocap=f"{prefix}_MOCAP_POSE",
+                   target=f"{prefix}_TARGET")
 
 
 class MessageError(ValueError):
