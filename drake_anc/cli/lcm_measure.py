@@ -79,7 +79,8 @@ def parser() -> ArgumentParser:
     p.add_argument("--budget-check", type=nonnegative_int, default=None, metavar="TICKS",
                    help="--driver franka: after the loop, its recorded delays replayed in the twin of the controller "
                    "designed for TICKS ticks of delay as well: would it have held, and how it tracks (default: the "
-                   "run's --delay-budget + 1; 0: skip; skipped with --no-tracking)")
+                   "run's --delay-budget + 1, skipped with --no-tracking; 0: skip; an explicit one with --no-tracking "
+                   "is refused)")
     p.add_argument("--baseline-checkout", type=Path, default=None, metavar="DIR",
                    help="another checkout of this project (e.g. git worktree add DIR <commit>): the same loop runs "
                    "first with its controller, and the report gives the CPU per update of both and their ratio")
@@ -141,6 +142,10 @@ def _main(argv) -> int:
     args.budget_check = checked_budget_check(args, budget)
     check_rt_priority(args.rt_priority)
     s = load_scenario(args.scenario)
+    if isinstance(s.trajectory, sc.Streamed):
+        raise BadInput(f"--scenario {args.scenario}: a !Streamed trajectory takes its targets from <prefix>_TARGET, "
+                       f"which lcm_measure does not publish (the arm would hold its start while the in-diagram run "
+                       f"follows the section's list); run it in four terminals (docs/hardware.md)")
     # The fixed-rate controller at the requested rate, as the controller side
     # runs it (the rate-aware robust term where the plain one would be unstable);
     # under --driver franka the controller side adapts the scenario itself.
@@ -352,6 +357,8 @@ def add_budget_check(report, args, budget: int, robot_npz, attempt) -> None:
     if args.budget_twin is not None and report.get("tracking"):
         report["budget_check"] = attempt("budget check", lambda: budget_check(
             robot_npz, args.budget_twin, args.budget_check, args.transient))
+    elif args.budget_twin is not None:
+        report["budget_check_skipped"] = f"not run: no tracking to replay ({report.get('tracking_skipped') or 'failed'})"
 
 
 def baseline_checkout(path: Path) -> Path:

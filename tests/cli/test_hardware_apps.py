@@ -140,6 +140,7 @@ BAD = [
     ("lcm_measure", ["--answer-floor-seconds", "-1"], ["--answer-floor-seconds"]),
     ("lcm_measure", ["--answer-floor-seconds", "5"], ["--answer-floor-seconds", "--driver franka"]),
     ("lcm_measure", ["--budget-check", "-1"], ["--budget-check"]),
+    ("lcm_measure", ["--driver", "franka", "--scenario", "panda_lab_streamed"], ["!Streamed", "four terminals"]),
     ("lcm_measure", ["--budget-check", "two"], ["--budget-check"]),
     ("lcm_measure", ["--budget-check", "3"], ["--budget-check", "--driver franka"]),
     ("lcm_measure", ["--driver", "franka", "--scenario", "panda_lab_franka", "--duration", "20", "--budget-check", "2",

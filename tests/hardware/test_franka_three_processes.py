@@ -108,16 +108,16 @@ def test_lcm_measure_runs_the_three_processes_under_the_franka_protocol(tmp_path
     if proc.returncode == EXIT_OK:
         assert report["failed"] is None and franka["control_ended"] is None and franka["ticks"] == 2000
         assert report["tracking"]["compared_samples"] > 100
-    if report.get("tracking"):  # the budget check: the same delays in the twin of the next budget
-        check = report["budget_check"]
-        assert report["delay_budget"] == 1 and check["delay_budget"] == 2 and check["ran_s"] > 0, check
-        assert "## The same delays, another delay budget" in (out / "report.md").read_text()
     elif franka["control_ended"]:  # a reflex of the arm's state: said, the folder kept
         assert proc.returncode == 1 and franka["control_ended"]["reflex"], proc.stderr
         assert "the control loop ended" in report["failed"]
     else:  # the answer floor's arm, in catch-up bursts on a loaded machine as the loop's may be: said
         assert proc.returncode == 1 and "failed" in floor_run, proc.stderr
         assert "the answer floor failed" in report["failed"]
+    if report.get("tracking"):  # the budget check: the same delays in the twin of the next budget
+        check = report["budget_check"]
+        assert report["delay_budget"] == 1 and check["delay_budget"] == 2 and check["ran_s"] > 0, check
+        assert "## The same delays, another delay budget" in (out / "report.md").read_text()
     assert 0 < franka["answered_ticks"] <= franka["ticks"] and franka["expired"] >= 0
     assert floor_run["seconds"] == 2 and 0 < floor_run["answered_ticks"] <= floor_run["ticks"] <= 2000
     assert floor_run["cpu_per_answer_us"] > 0

@@ -103,4 +103,4 @@ def test_a_default_budget_check_the_scenario_refuses_is_skipped_and_an_asked_one
         budget_twin(scenario, args, asked=True)
     args.budget_check = 3
     twin, skipped = budget_twin(scenario, args, asked=False)
-    assert skipped is None and twin.scenario.controller.sample_rate_hz == 1000.0
+    assert skipped is None and twin.sampling.command_delay == 3
