@@ -137,7 +137,7 @@ def _main(argv) -> int:
     # Every check before anything runs (nothing written on exit 2).
     robot_args = side_args(args.robot_arg, "robot", ROBOT_OWNED)
     controller_args = side_args(args.controller_arg, "controller", CONTROLLER_OWNED)
-    budget = delay_budget(controller_args)
+    budget = args.delay_budget = delay_budget(controller_args)
     asked_check = args.budget_check is not None
     args.budget_check = checked_budget_check(args, budget)
     check_rt_priority(args.rt_priority)
@@ -338,7 +338,7 @@ def measure_into(folder: Path, args, scenario, robot, robot_args, controller_arg
     else:
         report["tracking_skipped"] = "not compared: no robot telemetry"
     if twin is not None:
-        add_budget_check(report, args, delay_budget(controller_args), robot_npz, attempt)
+        add_budget_check(report, args, args.delay_budget, robot_npz, attempt)
     report["ratio_to_floor_p99"] = ratios(report)
     attempt("timing.png", lambda: plot(folder / "timing.png", series, traces, report, floor.floor_series(folder)))
     report["reporting_errors"] = problems

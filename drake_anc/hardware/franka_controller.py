@@ -34,6 +34,7 @@ from .franka_driver import KD, NDOF, PERIOD, FrankaDriverConfig, franka_scenario
 from .messages import JointStatus, MessageError, decode_pose, encode_command, fingerprint, sample_index, status_size
 from .mocap import ClockAlignment
 from .start_checks import check_fresh_start, check_resume_position
+from .target_stream import target_channel
 
 log = logging.getLogger("drake_anc.hardware.controller")
 
@@ -84,7 +85,7 @@ class FrankaControllerChannels:
     @classmethod
     def with_prefix(cls, prefix: str) -> "FrankaControllerChannels":
         return cls(status=f"{prefix}_STATUS", command=f"{prefix}_COMMAND", mocap=f"{prefix}_MOCAP_POSE",
-                   target=f"{prefix}_TARGET")
+                   target=target_channel(prefix))
 
     @property
     def pose(self) -> str:  # the name the shared receive's messages use

@@ -32,7 +32,7 @@ import numpy as np  # noqa: E402
 from pydrake.math import RigidTransform  # noqa: E402
 
 from ..outputs.files import atomic_write_bytes  # noqa: E402
-from ..outputs.metrics import scored_position  # noqa: E402
+from ..outputs.metrics import error_stats, position_errors, scored_position, steady_window  # noqa: E402
 from ..paths import PACKAGE  # noqa: E402
 from ..resolution import resolve  # noqa: E402
 from ..run import simulate  # noqa: E402
@@ -442,21 +442,17 @@ def twin_figures(ref, transient) -> dict:
     velocity reflex of the driver at 1 or more, a peak between samples
     unseen)."""
     t = ref.logs["t"]
-    ep = np.linalg.norm(ref.logs["pd"] - scored_position(ref.logs), axis=1)
-    after = t >= transient
-    if not np.any(after):
-        after = np.ones_like(t, dtype=bool)
+    _, after, _ = steady_window(t, transient)
+    errors = error_stats(np.linalg.norm(position_errors(ref.logs), axis=1)[after])
     robot = ref.resolved.robot
     limits = robot.make_plant().GetVelocityUpperLimits()
     v = np.abs(ref.logs["plant_state"][:, robot.n:])
     share = v / np.where(np.isfinite(limits) & (limits > 0), limits, np.inf)
     joint = int(np.argmax(share.max(axis=0))) if len(t) else 0
-    some = bool(len(ep))
     return {"diverged": bool(ref.diverged), "divergence": ref.divergence.message if ref.diverged else None,
             "ran_s": float(t[-1]) if len(t) else 0.0,
-            "max_tracking_error": float(ep[after].max()) if some else None,
-            "rms_tracking_error": float(np.sqrt(np.mean(ep[after] ** 2))) if some else None,
-            "peak_speed_share": float(share.max()) if some else None, "peak_speed_joint": joint + 1}
+            "max_tracking_error": errors["peak"], "rms_tracking_error": errors["rms"],
+            "peak_speed_share": float(share.max()) if len(t) else None, "peak_speed_joint": joint + 1}
 
 
 def budget_check(robot_npz, resolved, budget: int, transient) -> Optional[dict]:

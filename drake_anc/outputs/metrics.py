@@ -32,7 +32,8 @@ def _finite(x):
     return x[np.isfinite(x)]
 
 
-def _stats(x):
+def error_stats(x):
+    """``{"rms", "peak"}`` of the finite entries of ``x`` (None for none)."""
     x = _finite(x)
     if x.size == 0:
         return {"rms": None, "peak": None}
@@ -112,11 +113,11 @@ def errors_report(t, ep, eq, steady_after=STEADY_AFTER) -> dict:
         out[name] = {
             "t_start": t0,
             "samples": int(m.sum()),
-            "position_error_m": _stats(ep_norm[m]),
+            "position_error_m": error_stats(ep_norm[m]),
             "position_error_axis_rms_m": (np.sqrt(np.nanmean(ep[m] ** 2, axis=0)).tolist()
                                           if m.any() and np.isfinite(ep[m]).any() else None),
-            "orientation_error_deg": _stats(angle[m]),
-            "ev_norm": _stats(ev_norm[m]),
+            "orientation_error_deg": error_stats(angle[m]),
+            "ev_norm": error_stats(ev_norm[m]),
         }
     out["steady"]["note"] = note
     return out
@@ -456,7 +457,7 @@ def _estimate_errors(t, pose, true, steady_after):
     ep = np.linalg.norm(np.asarray(pose[:, :3]) - np.asarray(true[:, :3]), axis=1)
     angle = np.degrees(rotation_angle_between(true[:, 3:], pose[:, 3:]))
     start, steady, _ = steady_window(t, steady_after)
-    return {name: {"t_start": t0, "position_error_m": _stats(ep[m]), "orientation_error_deg": _stats(angle[m])}
+    return {name: {"t_start": t0, "position_error_m": error_stats(ep[m]), "orientation_error_deg": error_stats(angle[m])}
             for name, m, t0 in (("whole_run", np.ones_like(t, dtype=bool), 0.0), ("steady", steady, start))}
 
 

@@ -55,7 +55,7 @@ def test_the_budget_check_replays_the_run_in_the_twin_of_each_budget(tmp_path):
     designed for 1 and for 3 ticks; both hold, and the larger budget's
     capped K1 and scaled weight step let the pick-up further off the path
     under the same delays (the trade the report shows; measured 6.9, 13.5
-    and 22.9 mm rms after 0.5 s at 1, 2 and 3 ticks)."""
+    and 23.0 mm rms after 0.5 s at 1, 2 and 3 ticks)."""
     duration = 1.5
     scenario = load_scenario("panda_lab_franka")
     scenario.duration, scenario.robot.pickup.time = duration, 0.5
